@@ -2,15 +2,19 @@
 // session's result step shows the joint adjustment (σ as in the API's result), the embedded 3D
 // view draws its scene (viser "Connected", a canvas, a screenshot that is not blank) and the audit
 // trail; the study page shows the API's tables and names the calibration and shot of a tapped
-// point; a study is created in the browser; the planner predicts Scene B worse than Scene A.
+// point; a study is created in the browser; the planner predicts Scene B worse than Scene A; a
+// bundle rendered with print errors and settings.plate_scale = "estimate" shows each plate's print
+// scale within 3 shown σ of the truth, at 768 px wide.
 // Screenshots at 1024×768 into test-output/screenshots/ (10-* onwards); CHAINCAL_DOCS_IMG=1 also
 // refreshes docs/img/.
 import assert from 'node:assert/strict';
-import { copyFileSync, statSync } from 'node:fs';
+import { execFile } from 'node:child_process';
+import { copyFileSync, readFileSync, rmSync, statSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
+import { promisify } from 'node:util';
 import { after, before, test } from 'node:test';
 import { chromium } from 'playwright-core';
-import { CHROMIUM, ROOT, ensureDir, SCREENSHOTS, startService } from './harness.mjs';
+import { CHROMIUM, PYTHON, ROOT, ensureDir, SCREENSHOTS, startService, tempDir } from './harness.mjs';
 
 const W = 1024;
 const H = 768;
@@ -319,4 +323,87 @@ test('planner: Scene A and Scene B side by side, Scene B predicted worse', { tim
   assert.match(await text('plan-problems'), /Monte Carlo/);
   assert.ok(await tid('plan-run').isDisabled());
   assert.deepEqual(pageErrors, []);
+});
+
+test('print scale of the plates: a row per plate, each estimate within 3 shown σ of the printed size', { timeout: 90_000 }, async () => {
+  // Scene A with nest stereo (it ties P0's scale to the tracker), P0 printed 0.37 % small and P2
+  // 0.2 % large; scale 0.4 (at 0.3 the corners are too coarse: the estimates miss by 4-8 σ).
+  // Asynchronously: a blocked event loop would miss the service closing an idle keep-alive
+  // connection, and the bundle upload would then be written into the closed socket (EPIPE).
+  const run = promisify(execFile);
+  const dir = join(tempDir('chaincal-e2e-scale-'), 'A');
+  await run(PYTHON, ['-m', 'chaincal.cli', 'simulate', '--scene', 'A', '--seed', '1', '--out', dir, '--scale', '0.4',
+    '--captures', '3', '--images-per-link', '2', '--nest-stereo', '--print-scale', 'P0=0.9963,P2=1.002'], { cwd: ROOT });
+  const sj = join(dir, 'session.json');
+  const doc = JSON.parse(readFileSync(sj, 'utf8'));
+  doc.settings = { ...(doc.settings ?? {}), plate_scale: 'estimate' };
+  writeFileSync(sj, JSON.stringify(doc, null, 1));
+  const truth = JSON.parse(readFileSync(join(dir, 'truth.json'), 'utf8')).plate_scale;
+  const zip = join(dir, '..', 'bundle.zip');
+  await run(PYTHON, ['-c', `
+import pathlib, sys, zipfile
+src = pathlib.Path(sys.argv[1])
+with zipfile.ZipFile(sys.argv[2], "w") as z:
+    for p in sorted(src.rglob("*")):
+        if p.is_file() and p.name != "truth.json":
+            z.write(p, p.relative_to(src).as_posix())
+`, dir, zip]);
+  const form = new FormData();
+  form.append('file', new Blob([readFileSync(zip)]), 'bundle.zip');
+  const { session_id: sid } = await api('/api/bundles', { method: 'POST', body: form });
+  rmSync(join(dir, '..'), { recursive: true, force: true });
+
+  const tablet = await browser.newContext({ viewport: { width: 768, height: 1024 }, hasTouch: true });
+  const pg = await tablet.newPage();
+  const errors = [];
+  pg.on('pageerror', (e) => errors.push(e.message));
+  try {
+    // No result yet: the result step offers the run; run it there.
+    await pg.goto(`${svc.base}/#/s/${sid}/5`);
+    await pg.getByTestId('result-run-button').click();
+    const table = pg.getByRole('table', { name: 'Print scale of the plates' });
+    await table.waitFor({ timeout: 60_000 });
+    assert.equal(await table.getAttribute('data-testid'), 'adjusted-plate-scale');
+    const result = await api(`/api/sessions/${sid}/result`);
+    const scales = result.adjusted.plate_scale;
+    assert.deepEqual(Object.keys(scales).sort(), Object.keys(truth).sort());
+    assert.equal(await table.locator('tbody tr').count(), Object.keys(truth).length, 'a row per plate');
+    const shown = async (p, c) => (await pg.getByTestId(`adjusted-plate-scale-${p}-${c}`).textContent()).trim();
+    const num = (s) => Number(s.replace('\u2212', '-').replace(/[^0-9.+-]/g, ''));
+    let estimated = 0;
+    for (const p of Object.keys(truth)) {
+      const row = pg.getByTestId(`adjusted-plate-scale-${p}`);
+      assert.equal(await row.getByRole('rowheader').textContent(), p);
+      const status = await shown(p, 'status');
+      if (!scales[p].observable) {
+        assert.match(status, /^held at (nominal|measured) size/);
+        continue;
+      }
+      estimated += 1;
+      assert.equal(status, 'estimated');
+      const pct = num(await shown(p, 'pct'));
+      const sig = num(await shown(p, 'sigma'));
+      assert.ok(sig > 0, `${p}: σ shown`);
+      const want = 100 * (truth[p] - 1);
+      assert.ok(Math.abs(pct - want) <= 3 * sig, `${p}: shown ${pct} % ± ${sig} %, printed ${want.toFixed(3)} %`);
+      // the plate's print-scale warning, if the result has one, beside its row
+      const warn = result.checks.find((c) => c.id === 'plates.print_scale' && c.status !== 'pass' && c.field === `plate_scale.${p}`);
+      if (warn) assert.equal(await shown(p, 'message'), warn.message);
+      else assert.equal(await pg.getByTestId(`adjusted-plate-scale-${p}-badge`).count(), 0);
+    }
+    assert.ok(estimated >= 2, `nest stereo and print errors: at least two plates estimated (${estimated})`);
+    assert.ok(result.checks.some((c) => c.id === 'plates.print_scale' && c.status === 'warn'), 'P0 is printed 0.37 % small: a warning');
+    // tablet portrait: the page does not scroll sideways; the table fits its card or scrolls inside it
+    await table.scrollIntoViewIfNeeded();
+    const over = await pg.evaluate(() => document.documentElement.scrollWidth - document.documentElement.clientWidth);
+    assert.ok(over <= 1, `the page is ${over} px wider than the viewport`);
+    const box = await table.locator('xpath=..').boundingBox();
+    assert.ok(box.x >= 0 && box.x + box.width <= 768 + 0.5, JSON.stringify(box));
+    ensureDir(SCREENSHOTS);
+    await pg.evaluate(() => document.querySelector('[data-testid=adjusted-plate-scale]').scrollIntoView({ block: 'center' }));
+    await pg.screenshot({ path: join(SCREENSHOTS, '19-result-plate-scale-768.png') });
+    assert.deepEqual(errors, []);
+  } finally {
+    await tablet.close();
+  }
 });

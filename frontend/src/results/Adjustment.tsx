@@ -1,9 +1,11 @@
 /** The joint adjustment block of a result (`result.adjusted`, docs/adjustment.md): the adjusted
- * H_ccs_rcs beside the sequential one and their difference, sigma per axis, the error budget as a
- * table and as a stacked bar chart of each group's variance share per axis, outliers by name. */
+ * H_ccs_rcs beside the sequential one and their difference, sigma per axis, the plates' print
+ * scales with their `plates.print_scale` warnings, the error budget as a table and as a stacked
+ * bar chart of each group's variance share per axis, outliers by name. */
 import { rotationVectorDeg, translation, type Mat4 } from '../lib/pose';
 import { Badge, Msg } from '../components/ui';
-import type { Adjusted, Budget } from './api';
+import type { Check } from '../state/truth';
+import type { Adjusted, Budget, PlateScale } from './api';
 import { AXES6 } from './api';
 import { budgetColour, fmt, pct } from './format';
 import './results.css';
@@ -17,7 +19,9 @@ export function rotationDiffDeg(A: Mat4, B: Mat4): number {
   return (Math.acos(Math.max(-1, Math.min(1, (tr - 1) / 2))) * 180) / Math.PI;
 }
 
-export function AdjustmentBlock(props: { adjusted: Adjusted | null | undefined; sequentialH: Mat4; testid?: string }) {
+/** The result's `checks` (with `plates.print_scale`) are passed in by the result step; without
+ * them the adjusted block's own checks are used. */
+export function AdjustmentBlock(props: { adjusted: Adjusted | null | undefined; sequentialH: Mat4; checks?: Check[]; testid?: string }) {
   const tid = props.testid ?? 'adjusted';
   const a = props.adjusted;
   if (!a) {
@@ -73,6 +77,10 @@ export function AdjustmentBlock(props: { adjusted: Adjusted | null | undefined; 
       ) : <p className="muted">No sigmas in the result.</p>}
       <p className="hint">Rotation σ about the axes of the frame named (left perturbation R = Exp(r)·R̂); the covariance is not scaled by the variance factor{a.covariance?.includes_systematic ? '; it includes the systematic terms' : ''}.</p>
 
+      {a.plate_scale && Object.keys(a.plate_scale).length > 0 && (
+        <PlateScaleTable scales={a.plate_scale} checks={props.checks ?? a.checks ?? []} testid={`${tid}-plate-scale`} />
+      )}
+
       {a.budget && a.budget.groups.length > 0 && (
         <>
           <h3>Error budget</h3>
@@ -90,6 +98,73 @@ export function AdjustmentBlock(props: { adjusted: Adjusted | null | undefined; 
         </ul>
       ) : <Msg kind="ok" testid={`${tid}-no-outliers`}>No observation was flagged.</Msg>}
     </div>
+  );
+}
+
+const SCALE_CHECK = 'plates.print_scale';
+
+/** A factor as percent off 1 with its sign ("+0.350 %", "−0.370 %"). */
+export function scalePercent(f: number | null | undefined, digits = 3): string {
+  if (f === null || f === undefined || !Number.isFinite(f)) return '—';
+  const v = 100 * (f - 1);
+  const s = fmt(v, digits);
+  return `${Number(v.toFixed(digits)) > 0 ? '+' : ''}${s} %`;
+}
+
+/** z of an estimated factor against its prior (nominal or measured), or null. */
+export function scaleZ(b: PlateScale): number | null {
+  return b.observable && b.sigma ? (b.estimate - b.prior) / b.sigma : null;
+}
+
+/** One row per plate: the print scale off nominal, its σ, estimated or held (and the σ the data
+ * would have given), z against the prior; a plate named by a warning `plates.print_scale` check
+ * gets the badge and the check's message. */
+export function PlateScaleTable(props: { scales: Record<string, PlateScale>; checks: Check[]; testid: string }) {
+  const t = props.testid;
+  const flagged = (p: string, b: PlateScale) => props.checks.find((c) => c.id === SCALE_CHECK && c.status !== 'pass'
+    && c.field === (b.field ?? `plate_scale.${p}`));
+  return (
+    <>
+      <h3>Print scale of the plates</h3>
+      <div className="table-wrap">
+        <table className="data plate-scale" data-testid={t}>
+          <caption className="sr-only">Print scale of the plates</caption>
+          <thead>
+            <tr>
+              <th scope="col">plate</th>
+              <th scope="col">size off nominal [%]</th>
+              <th scope="col">1 σ [%]</th>
+              <th scope="col">z vs prior [σ]</th>
+              <th scope="col" className="left">status</th>
+              <th scope="col" className="left">check</th>
+            </tr>
+          </thead>
+          <tbody>
+            {Object.entries(props.scales).map(([p, b]) => {
+              const c = flagged(p, b);
+              const z = scaleZ(b);
+              return (
+                <tr key={p} data-testid={`${t}-${p}`} data-observable={b.observable ? 'true' : 'false'}>
+                  <th scope="row">{p}</th>
+                  <td className="nowrap" data-testid={`${t}-${p}-pct`}>{scalePercent(b.estimate)}</td>
+                  <td className="nowrap" data-testid={`${t}-${p}-sigma`}>{b.sigma ? `± ${fmt(100 * b.sigma, 3)} %` : '—'}</td>
+                  <td className="nowrap" data-testid={`${t}-${p}-z`}>{z === null ? '—' : fmt(z, 1)}</td>
+                  <td className="left" data-testid={`${t}-${p}-status`}>
+                    {b.observable ? 'estimated' : `held at ${b.source} size`}
+                    {b.observable && b.source === 'measured' && <><br /><span className="small muted">prior: the measured {scalePercent(b.prior)}</span></>}
+                    {!b.observable && <><br /><span className="small muted" data-testid={`${t}-${p}-would-be`}>σ if estimated: {b.sigma_if_estimated ? `${fmt(100 * b.sigma_if_estimated, 3)} %` : '—'}</span></>}
+                  </td>
+                  <td className="left check-msg" data-testid={`${t}-${p}-check`}>
+                    {c ? <><Badge kind={c.status === 'fail' ? 'bad' : 'warn'} testid={`${t}-${p}-badge`}>{c.status}</Badge> <span data-testid={`${t}-${p}-message`}>{c.message}</span></> : '—'}
+                  </td>
+                </tr>
+              );
+            })}
+          </tbody>
+        </table>
+      </div>
+      <p className="hint">Factor printed / nominal size as percent off the nominal size (+: printed large). z = (estimate − prior) / σ against the nominal or measured size the plate was weighed against. A held plate keeps its nominal or measured size (settings.plate_scale = nominal, or the data cannot tell).</p>
+    </>
   );
 }
 

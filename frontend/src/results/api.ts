@@ -3,6 +3,7 @@
 import { request } from '../api/client';
 import type { components } from '../api/schema';
 import type { Mat4 } from '../lib/pose';
+import type { Check } from '../state/truth';
 
 type S = components['schemas'];
 const enc = encodeURIComponent;
@@ -40,6 +41,25 @@ export interface Outlier {
   [k: string]: unknown;
 }
 
+/** One plate of `result.adjusted.plate_scale` (docs/adjustment.md, "Plate print scale"): factors
+ * printed / nominal size, not percent. The backend's ResultDocument model does not declare
+ * `adjusted` (extra fields), so this type is kept here rather than generated into api/schema.ts. */
+export interface PlateScale {
+  /** The factor, e.g. 1.0035 = printed 0.35 % large (the prior when held). */
+  estimate: number;
+  /** 1 σ of the factor: posterior when estimated, the sigma it is held with otherwise (null: none stated). */
+  sigma: number | null;
+  /** True when the data estimated it; false: held at `prior`. */
+  observable: boolean;
+  prior: number;
+  prior_sigma: number | null;
+  source: 'nominal' | 'measured' | string;
+  /** The σ the data would have given, estimated or not. */
+  sigma_if_estimated: number | null;
+  /** Bundle field path, `plate_scale.<plate>` (what a `plates.print_scale` check names). */
+  field?: string;
+}
+
 /** `result.adjusted` (docs/adjustment.md). When the adjustment failed only `error` is set. */
 export interface Adjusted {
   error?: string;
@@ -56,6 +76,10 @@ export interface Adjusted {
   n_unknowns?: number;
   converged?: boolean;
   covariance?: { H_ccs_rcs?: { order?: string[]; units?: string[]; frame?: string; matrix?: number[][] }; includes_systematic?: boolean };
+  /** Print scale per plate (results before issue 15: absent). */
+  plate_scale?: Record<string, PlateScale>;
+  /** The adjustment's own checks (`plates.print_scale`); the result's `checks` include them. */
+  checks?: Check[];
 }
 
 export interface AuditEvent {

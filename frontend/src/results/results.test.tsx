@@ -35,6 +35,58 @@ describe('adjustment block', () => {
     expect(screen.getByTestId('a-outlier-0').textContent).toMatch(/nest 2: 2.1 mm off/);
     expect(rotationDiffDeg(Ha, Hs)).toBeCloseTo(0.5, 6);
   });
+  it('lists each plate\'s print scale, held or estimated, with the print-scale warning beside its plate', () => {
+    const H = matFromEulerZYXDeg(-90, 0, 180, [10, 20, 30]);
+    const est = 1.0035;
+    const sig = 0.00043;
+    const msg = 'plate P2 is printed 0.35 % large (+0.35 % +- 0.04 %, 8.1 sigma); the calibration estimated it, but measure plate P2 across its 12 squares (nominal 312.00 mm, expected 313.08 mm) and enter the factor as plate_scale.P2';
+    const adj: Adjusted = {
+      H_ccs_rcs: H,
+      sequential: { H_ccs_rcs: H },
+      plate_scale: {
+        P0: { estimate: 0.9963, sigma: 0.0003, observable: false, prior: 0.9963, prior_sigma: 0.0003, source: 'measured', sigma_if_estimated: 0.00021, field: 'plate_scale.P0' },
+        P1: { estimate: 1, sigma: null, observable: false, prior: 1, prior_sigma: 0.003, source: 'nominal', sigma_if_estimated: 0.0017, field: 'plate_scale.P1' },
+        P2: { estimate: est, sigma: sig, observable: true, prior: 1, prior_sigma: 0.003, source: 'nominal', sigma_if_estimated: sig, field: 'plate_scale.P2' },
+      },
+    };
+    const checks = [
+      { id: 'robot.lever_arm', status: 'warn' as const, message: 'not this one', field: 'plate_scale.P1' },
+      { id: 'plates.print_scale', status: 'warn' as const, message: msg, field: 'plate_scale.P2', value: 0.35, limit: 0.05, unit: '%' },
+    ];
+    render(<AdjustmentBlock adjusted={adj} sequentialH={H} checks={checks} testid="a" />);
+    const table = screen.getByRole('table', { name: 'Print scale of the plates' });
+    expect(table.getAttribute('data-testid')).toBe('a-plate-scale');
+    expect(table.querySelectorAll('tbody tr').length).toBe(3);
+    const cell = (p: string, c: string) => screen.getByTestId(`a-plate-scale-${p}-${c}`).textContent;
+    // expected strings from the numbers, not from the component's helpers
+    expect(cell('P2', 'pct')).toBe(`+${(100 * (est - 1)).toFixed(3)} %`);
+    expect(cell('P2', 'pct')).toBe('+0.350 %');
+    expect(cell('P2', 'sigma')).toBe(`± ${(100 * sig).toFixed(3)} %`);
+    expect(cell('P2', 'z')).toBe(((est - 1) / sig).toFixed(1));
+    expect(cell('P2', 'z')).toBe('8.1');
+    expect(cell('P2', 'status')).toBe('estimated');
+    expect(screen.getByTestId('a-plate-scale-P2-badge').className).toMatch(/warn/);
+    expect(screen.getByTestId('a-plate-scale-P2-message').textContent).toBe(msg);
+    // held: the measured one at its factor with its sigma, the nominal one without; no z, no badge
+    expect(cell('P0', 'pct')).toBe('\u22120.370 %');
+    expect(cell('P0', 'sigma')).toBe('± 0.030 %');
+    expect(cell('P0', 'z')).toBe('—');
+    expect(cell('P0', 'status')).toMatch(/^held at measured size/);
+    expect(cell('P1', 'pct')).toBe('0.000 %');
+    expect(cell('P1', 'sigma')).toBe('—');
+    expect(cell('P1', 'status')).toMatch(/^held at nominal size/);
+    expect(screen.getByTestId('a-plate-scale-P1-would-be').textContent).toBe(`σ if estimated: ${(100 * 0.0017).toFixed(3)} %`);
+    expect(cell('P1', 'check')).toBe('—');
+    expect(screen.queryByTestId('a-plate-scale-P1-badge')).toBeNull();
+    expect(screen.queryByTestId('a-plate-scale-P0-badge')).toBeNull();
+  });
+  it('renders no print-scale table for results without plate_scale', () => {
+    const H = matFromEulerZYXDeg(0, 0, 0);
+    render(<AdjustmentBlock adjusted={{ H_ccs_rcs: H, sequential: { H_ccs_rcs: H } }} sequentialH={H} testid="a" />);
+    expect(screen.getByTestId('a')).toBeTruthy();
+    expect(screen.queryByTestId('a-plate-scale')).toBeNull();
+    expect(screen.queryByText('Print scale of the plates')).toBeNull();
+  });
   it('shows the error of a failed adjustment', () => {
     render(<AdjustmentBlock adjusted={{ error: 'singular normal matrix' }} sequentialH={matFromEulerZYXDeg(0, 0, 0)} testid="a" />);
     expect(screen.getByTestId('a-error').textContent).toMatch(/singular normal matrix/);

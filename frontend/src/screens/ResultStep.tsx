@@ -99,7 +99,7 @@ export function ResultStep() {
       </Card>
 
       <Card title="Joint adjustment" testid="result-adjusted-card">
-        <AdjustmentBlock adjusted={r.adjusted} sequentialH={r.H_ccs_rcs} testid="adjusted" />
+        <AdjustmentBlock adjusted={r.adjusted} sequentialH={r.H_ccs_rcs} checks={resultChecks(r)} testid="adjusted" />
       </Card>
 
       <Card title="3D view" testid="result-3d">
