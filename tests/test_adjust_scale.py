@@ -85,14 +85,20 @@ def test_observability_is_decided_per_plate():
     assert not ps["P0"]["observable"] and ps["P0"]["sigma_if_estimated"] > 7.5e-4
     assert ps["P0"]["estimate"] == 1.0 and ps["P0"]["sigma"] is None  # held, no systematic term asked
     for b in ps.values():
-        if b["observable"]:
-            assert b["sigma"] <= 7.5e-4 and abs(b["estimate"] - 1) < 3 * b["sigma"]
+        if b["held"] == "not significant":
+            assert b["sigma"] == b["sigma_if_estimated"] <= 7.5e-4 and b["estimate"] == 1.0
     assert adj["n_unknowns"] == held["n_unknowns"] + sum(b["observable"] for b in ps.values())
     assert not any(b["observable"] for b in held["plate_scale"].values())
     C = np.array(adj["covariance"]["H_ccs_rcs"]["matrix"])
     e = np.r_[pose_difference(np.array(adj["H_ccs_rcs"]), truth["H_ccs_rcs"])]
     assert e[0] < 3 * np.sqrt(np.trace(C[3:, 3:]))
-    assert adj["checks"][0]["status"] == "pass" and "P0 held at the nominal size" in adj["checks"][0]["message"]
+    # exact prints: the observable plates' factors are not significant, so they are held too
+    assert adj["plate_scale_test"]["plates"] == [p for p, b in ps.items() if b["sigma_if_estimated"] <= 7.5e-4]
+    assert not adj["plate_scale_test"]["significant"]
+    assert ps["P0"]["held"] == "not observable"
+    assert {b["held"] for p, b in ps.items() if p != "P0"} == {"not significant"}
+    assert adj["checks"][0]["status"] == "pass" and "P0 held (not observable)" in adj["checks"][0]["message"]
+    assert "agree with the nominal size (largest deviation" in adj["checks"][0]["message"]
 
 
 def test_measured_scale_is_held_with_its_sigma_in_the_budget():
@@ -166,3 +172,16 @@ def test_planner_says_how_to_make_the_scales_observable():
     at = scale_analysis({"scene": "A", "scale": 0.5, "seed": 2, "capture_spread_mm": sp})
     assert 100 < sp <= 300 and all(b["observable"] for b in at["plate_scale"].values())
     assert f"sigma_t {at['sigma_translation_mm']:.2f} mm with the scales estimated" in tip
+    assert "or auto with nest stereo" in tip
+
+
+def test_significance_test_holds_exact_prints():
+    """Clean data (exact prints, 0.1 px corner noise, wide design): the significance test holds the
+    observable factors at nominal in at least 95 % of 100 runs (a plate must be more than 4 sigma
+    off its prior to be kept), so estimating print scales does not add their noise to H_ccs_rcs
+    when there is no print error."""
+    design = {**WIDE, "print_scale": {"P0": 1.0, "P1": 1.0, "P2": 1.0}}
+    mc = monte_carlo_runs(design, 100, rng_seed=5)
+    print("\nexact prints: significant in", mc["scale_test"]["significant"], "of", mc["scale_test"]["runs"], "runs")
+    assert mc["scale_test"]["runs"] == 100
+    assert mc["scale_test"]["significant"] <= 5

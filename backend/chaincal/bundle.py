@@ -149,6 +149,9 @@ class NestStereo(_Model):
 
     camera: str
     reflector_offset_mm: Finite = 0.0
+    pick_sigma_px: Finite = Field(0.3, gt=0, le=20, description=(
+        "Standard deviation of a nest's pixel centre in an image [px] (how precisely the centres "
+        "are picked); with the rays' geometry it gives each triangulated nest's sigma"))
     images: list[NestStereoImage] = Field(min_length=2)
 
 
@@ -175,9 +178,11 @@ class RunSettings(_Model):
     solution: Literal["adjusted", "sequential"] = Field("adjusted", description=(
         "Which solution the top-level H_ccs_rcs carries: the joint adjustment (when it converged "
         "and its checks pass) or the paper's sequential chain"))
-    plate_scale: Literal["nominal", "estimate"] = Field("nominal", description=(
+    plate_scale: Literal["nominal", "estimate", "auto"] = Field("nominal", description=(
         "Print scale of the plates in the joint adjustment: held at the nominal (or plate_scale "
-        "measured) size, or estimated where the data make it observable (docs/adjustment.md)"))
+        "measured) size, estimated where the data make it observable and significant, or auto: "
+        "estimated when the nests come from nest_stereo (the tracker then fixes P0's scale), "
+        "held with certificate nests (docs/adjustment.md)"))
 
 
 class PlateScaleMeasurement(_Model):

@@ -330,6 +330,9 @@ def evaluation_checks(H_ccs_rcs: np.ndarray, shots: Sequence[tuple[np.ndarray, n
 # --------------------------------------------------------------------------------------------
 # Captures against each other
 # --------------------------------------------------------------------------------------------
+SIGMA_SANE_DEG, SIGMA_SANE_MM = 5.0, 500.0  # per-capture sigmas beyond these are no measurement
+
+
 def _capture_sigmas(adjusted: dict | None, n: int) -> tuple[float, float]:
     """Per-capture sigma (rotation deg, camera-centre translation mm) from the adjustment budget."""
     try:
@@ -341,8 +344,11 @@ def _capture_sigmas(adjusted: dict | None, n: int) -> tuple[float, float]:
                 var_r += float(np.sum(s[:3] ** 2))
                 var_t += float(np.sum(s[3:] ** 2))
                 found = True
-        if found:
-            return math.sqrt(var_r * n), math.sqrt(var_t * n)
+        s_r, s_t = math.sqrt(var_r * n), math.sqrt(var_t * n)
+        # an adjustment that went astray (e.g. on a heading typed 1000x) gives no usable sigma:
+        # then the floors alone decide
+        if found and adjusted.get("converged", True) and s_r < SIGMA_SANE_DEG and s_t < SIGMA_SANE_MM:
+            return s_r, s_t
     except (KeyError, TypeError, ValueError, IndexError):
         pass
     return 0.0, 0.0

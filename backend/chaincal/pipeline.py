@@ -177,7 +177,8 @@ def plate_poses_in_image(dets: dict[str, PlateDetection], image_name: str, wante
         try:
             out[p] = estimate_pose(dets[p], camera, image_name, limits)
         except DetectionError as e:
-            if e.field is None and camera_key and "reprojection RMS" in e.message:
+            if e.field is None and camera_key and ("reprojection RMS" in e.message
+                                                   or "behind the camera" in e.message):
                 e.field = f"cameras.{camera_key}"  # intrinsics (or the plate) do not fit the image
             raise
     return out
@@ -290,16 +291,32 @@ def nests_by_stereo(bundle: Bundle, dets: DetectionCache, settings: PipelineSett
                 field=f"nest_stereo.images[{i}].nests_px",
             )
         H_p0_a = inv_H(pose.H_cam_plate)
+        f_px = float(np.sqrt(cam.K[0, 0] * cam.K[1, 1]))
         for n, px in im.nests_px.items():
             d_a = cam.line_of_sight(np.array([px]))[0]
-            rays.setdefault(n, []).append((H_p0_a[:3, 3], H_p0_a[:3, :3] @ d_a))
+            rays.setdefault(n, []).append((H_p0_a[:3, 3], H_p0_a[:3, :3] @ d_a, f_px))
     nests, report = {}, {}
     e_z = np.array([0.0, 0.0, 1.0])
     for n, rs in sorted(rays.items()):
         X, dist = triangulate_rays(np.array([r[0] for r in rs]), np.array([r[1] for r in rs]))
         nests[n] = X - ns.reflector_offset_mm * e_z
-        report[n] = {"surface_point_mm": X.tolist(), "ray_distances_mm": dist.tolist()}
+        cov = _triangulation_covariance(X, rs, ns.pick_sigma_px)
+        report[n] = {"surface_point_mm": X.tolist(), "ray_distances_mm": dist.tolist(),
+                     "sigma_mm": float(np.sqrt(np.mean(np.diag(cov)[:2]))),
+                     "sigma_normal_mm": float(np.sqrt(cov[2, 2]))}
     return nests, report
+
+
+def _triangulation_covariance(X: np.ndarray, rays: list, pick_sigma_px: float) -> np.ndarray:
+    """Covariance (3, 3) [mm^2, P0 axes] of a point triangulated from ``rays`` (origin (3,),
+    direction (3,), focal length [px]) whose pixels each have ``pick_sigma_px`` per axis: a ray
+    at range r is then off by ``pick_sigma_px * r / f`` across its direction."""
+    A = np.zeros((3, 3))
+    for o, d, f in rays:
+        d = d / np.linalg.norm(d)
+        s = pick_sigma_px * float(np.linalg.norm(X - o)) / f
+        A += (np.eye(3) - np.outer(d, d)) / s**2
+    return np.linalg.inv(A)
 
 
 def check_nests(p0: dict[str, np.ndarray], tcs: dict[str, np.ndarray], tol_mm: float,

@@ -258,7 +258,7 @@ def scale_analysis(design: dict) -> dict:
     d = {**DEFAULT_DESIGN, **design}
     bundle, dets, _ = synthesize(d, noise=False)
     res = run_pipeline(bundle, dets.images, detections=dets, settings=PipelineSettings(adjust=False))
-    s = _settings(d, fast=True, scales=True)
+    s = AdjustSettings(**{**_settings(d, fast=True, scales=True).to_dict(), "plate_scale_significance": False})
     adj = adjust_result(bundle, res, s)
     eff = 0.0
     if not all(b["observable"] for b in adj["plate_scale"].values()):
@@ -290,15 +290,20 @@ def _scale_advice(design: dict, spreads=(200.0, 300.0, 400.0, 500.0)) -> str:
         if all(b["observable"] for b in r["plate_scale"].values()):
             return text + (f"captures from robot positions up to {2 * sp:.0f} mm apart (capture_spread_mm {sp:.0f}) "
                            f"make them observable and give sigma_t {r['sigma_translation_mm']:.2f} mm "
-                           "with the scales estimated; or measure the plates (plate_scale in the bundle).")
-    return text + "measure the plates (plate_scale in the bundle): wider capture spreads do not make them observable."
+                           "with the scales estimated; or measure the plates (plate_scale in the bundle)." + AUTO_NOTE)
+    return text + ("measure the plates (plate_scale in the bundle): wider capture spreads do not make them "
+                   "observable." + AUTO_NOTE)
+
+
+AUTO_NOTE = (" A calibration estimates them only with settings.plate_scale estimate, or auto with nest "
+             "stereo (whose nests tie P0's scale to the tracker; docs/adjustment.md).")
 
 
 def monte_carlo_runs(design: dict, n: int, rng_seed: int = 1, C_pred: np.ndarray | None = None) -> dict:
     """``n`` noisy repetitions of a design (same geometry): errors of sequential and adjusted."""
     from scipy.stats import chi2
     d = {**DEFAULT_DESIGN, **design}
-    e_seq, e_adj, inside = [], [], []
+    e_seq, e_adj, inside, significant = [], [], [], []
     scales: dict[str, dict[str, list]] = {}
     thr = chi2.ppf(0.95, 6)
     s = _settings(d, fast=True)
@@ -306,6 +311,8 @@ def monte_carlo_runs(design: dict, n: int, rng_seed: int = 1, C_pred: np.ndarray
         bundle, dets, truth = _noisy_copy(d, rng_seed * 100003 + k)
         res = run_pipeline(bundle, dets.images, detections=dets, settings=PipelineSettings(adjust=False))
         adj = adjust_result(bundle, res, s)
+        if adj.get("plate_scale_test"):
+            significant.append(bool(adj["plate_scale_test"]["significant"]))
         for p, b in adj.get("plate_scale", {}).items():
             if b["observable"]:
                 e = scales.setdefault(p, {"error": [], "sigma": []})
@@ -331,6 +338,7 @@ def monte_carlo_runs(design: dict, n: int, rng_seed: int = 1, C_pred: np.ndarray
                    for p, v in scales.items()}
     return {"n": n, "axes": AXES, "sequential": summ(e_seq), "adjusted": summ(e_adj),
             "plate_scale": plate_scale,
+            "scale_test": {"runs": len(significant), "significant": int(sum(significant))},
             "coverage_95": float(np.mean(inside)), "errors_adjusted": e_adj.tolist(),
             "errors_sequential": e_seq.tolist()}
 

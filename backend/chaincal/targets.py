@@ -319,7 +319,8 @@ def estimate_pose(det: PlateDetection, camera: CameraModel, image: str = "image"
         if dR > 0.05:  # refinement did not merge the two IPPE solutions: a genuine alternative
             alt_rms, H_alt = candidates[1][0], H2
     if H[2, 3] <= 0:
-        raise DetectionError(f"{where}: the plate pose lies behind the camera")
+        raise DetectionError(f"{where}: the plate pose lies behind the camera; check the camera "
+                             "intrinsics (fx, fy, cx, cy in px) and the plate specification")
     if rms > limits.max_rms_px:
         raise DetectionError(
             f"{where}: reprojection RMS {rms:.3f} px exceeds {limits.max_rms_px} px; "

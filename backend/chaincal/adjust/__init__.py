@@ -79,6 +79,26 @@ def _one_blas_thread():
     return _BLAS.limit(limits=1, user_api="blas")
 
 
+AUTO_STEREO = ("settings.plate_scale is auto: the nests come from nest stereo, so the tracker's "
+               "inter-nest distances fix P0's scale")
+AUTO_CERTIFICATE = ("settings.plate_scale is auto: with certificate nests the chain's common scale "
+                    "rests on the robot captures' displacements alone, which rendered tests show too "
+                    "weak to estimate it (docs/adjustment.md); nest stereo or measured plates "
+                    "(plate_scale) make the print scales estimable")
+
+
+def _resolve_plate_scale(s: AdjustSettings, bundle: Bundle) -> AdjustSettings:
+    """``s`` with ``plate_scale`` "estimate" or "nominal": None takes the bundle's setting,
+    "auto" estimates with nest stereo and holds with certificate nests (``plate_scale_reason``)."""
+    mode = s.plate_scale or (bundle.settings.plate_scale if bundle.settings else "nominal")
+    if mode not in ("auto", "estimate", "nominal"):
+        raise ValueError(f"AdjustSettings.plate_scale is {mode!r}; use 'auto', 'estimate' or 'nominal'")
+    reason = s.plate_scale_reason
+    if mode == "auto":
+        mode, reason = ("estimate", AUTO_STEREO) if bundle.nest_stereo is not None else ("nominal", AUTO_CERTIFICATE)
+    return AdjustSettings(**{**s.to_dict(), "plate_scale": mode, "plate_scale_reason": reason})
+
+
 def adjust_result(bundle: Bundle, result: dict, settings: AdjustSettings | None = None) -> dict:
     """Jointly adjust every observation of a calibration; covariance, sigmas, budget, outliers.
 
@@ -104,11 +124,8 @@ def adjust_result(bundle: Bundle, result: dict, settings: AdjustSettings | None 
     s = settings or AdjustSettings()
     if s.jacobian not in ("analytic", "finite-difference"):
         raise ValueError(f"AdjustSettings.jacobian is {s.jacobian!r}; use 'analytic' or 'finite-difference'")
-    if s.plate_scale is None:
-        s = AdjustSettings(**{**s.to_dict(), "plate_scale": bundle.settings.plate_scale if bundle.settings else "nominal"})
-    if s.plate_scale not in ("estimate", "nominal"):
-        raise ValueError(f"AdjustSettings.plate_scale is {s.plate_scale!r}; use 'estimate' or 'nominal'")
+    s = _resolve_plate_scale(s, bundle)
     with _one_blas_thread():
         obs = observations(bundle, result, s)
         prob, x, res, n_iter = adjust_rounds(obs, s)
-        return report(prob, x, res, result, obs.flags, s, n_iter, dict(bundle.plates))
+        return report(prob, x, res, result, obs.flags, s, n_iter, dict(bundle.plates), obs.scale_test)

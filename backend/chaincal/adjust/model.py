@@ -93,6 +93,9 @@ class PlateScale:
     measured : True when ``prior`` comes from the bundle's ``plate_scale`` block.
     estimate : True when the factor is a parameter (observable); False: held at ``prior``.
     sigma_if_estimated : posterior sigma the data gave when observability was decided.
+    insignificant : True when the plate was observable but the significance test (docs/
+        adjustment.md) found the estimated factors consistent with their priors: it is then held
+        at the prior, with ``sigma_if_estimated`` as a systematic term of the budget.
     """
 
     plate: str
@@ -101,6 +104,7 @@ class PlateScale:
     measured: bool = False
     estimate: bool = False
     sigma_if_estimated: float | None = None
+    insignificant: bool = False
 
 
 def _fwd(H: np.ndarray, w: np.ndarray, y: np.ndarray):

@@ -38,6 +38,7 @@ class Observations:
     consider: list[tuple[str, str, float]]
     flags: list[dict]
     scales: dict[str, PlateScale] = None
+    scale_test: dict | None = None  # significance test of the estimated print scales (solve)
 
     def all_consider(self, s: AdjustSettings) -> list[tuple[str, str, float]]:
         """The consider terms plus the print scale of every plate that is held (not estimated):
@@ -47,6 +48,8 @@ class Observations:
             if sc.estimate:
                 continue
             sig = sc.prior_sigma if sc.measured else s.plate_scale_ppm * 1e-6
+            if sc.insignificant:  # held because the data agree with the prior: their own sigma
+                sig = max(sig, sc.sigma_if_estimated or 0.0)
             if sig > 0:
                 out.append((f"scale:{p}", "systematic: plate print scale", sig))
         return out
@@ -89,7 +92,7 @@ def observations(bundle: Bundle, result: dict, s: AdjustSettings) -> Observation
     nests_p0 = co["nests_p0_mm"]
     for name in sorted(nests_p0):
         p_tcs = np.array(bundle.tracker.nests[name], float)
-        stereo = _stereo_sigma(co, name) if s.plate_scale == "estimate" else 0.0  # as before when held
+        stereo = _stereo_sigma(co, name)
         sig = math.hypot(tracker_sigma_mm(p_tcs, s), s.nest_certificate_sigma_mm, stereo)
         nests.append(Nest(name, np.array(nests_p0[name], float), p_tcs, sig,
                           in_print=bundle.nest_stereo is not None))
@@ -249,13 +252,16 @@ def _link_start(links, chosen, ref) -> dict[str, np.ndarray]:
 
 
 def _stereo_sigma(co: dict, name: str) -> float:
-    """Per-coordinate sigma [mm] of a nest triangulated from ``n`` rays: RMS distance of its rays
-    from the point / sqrt(n - 1) (0 for certificate nests)."""
+    """Per-coordinate sigma [mm] of a nest triangulated from ``n`` rays (0 for certificate nests):
+    the larger of the pick sigma propagated through the rays' geometry (in the plate plane,
+    ``sigma_mm`` of the pipeline's report) and the RMS distance of its rays from the point /
+    sqrt(n - 1) (with 2 or 3 rays that estimate alone is often far too small)."""
     rep = (co.get("nest_stereo") or {}).get(name)
     if not rep:
         return 0.0
     d = np.asarray(rep.get("ray_distances_mm") or [], float)
-    return float(np.sqrt(np.mean(d**2)) / math.sqrt(max(len(d) - 1, 1))) if len(d) else 0.0
+    from_rays = float(np.sqrt(np.mean(d**2)) / math.sqrt(max(len(d) - 1, 1))) if len(d) else 0.0
+    return max(from_rays, float(rep.get("sigma_mm") or 0.0))
 
 
 def _check_nests(nests: list[Nest], thr: float, flags: list) -> None:

@@ -20,9 +20,11 @@ from .settings import AXES, AXIS_UNITS, AdjustSettings
 from .solve import jacobian
 
 
-def report(prob: Problem, x, res, result, flags, s: AdjustSettings, n_iter, plates=None) -> dict:
+def report(prob: Problem, x, res, result, flags, s: AdjustSettings, n_iter, plates=None,
+           scale_test: dict | None = None) -> dict:
     """The ``adjusted`` block (see :func:`chaincal.adjust.adjust_result`) of the solution ``x``;
-    ``plates`` (name -> PlateSpec) names the sizes to measure in the print-scale check."""
+    ``plates`` (name -> PlateSpec) names the sizes to measure in the print-scale check,
+    ``scale_test`` is the significance test of the estimated scales (or None)."""
     J = jacobian(prob, x)
     N = J.T @ J
     Ninv = np.linalg.inv(N)
@@ -89,7 +91,9 @@ def report(prob: Problem, x, res, result, flags, s: AdjustSettings, n_iter, plat
                    "groups": budget_doc, "systematic_terms": sens_out},
         "outliers": outliers,
         "plate_scale": plate_scale,
-        "checks": scale_checks(plate_scale, plates, s.plate_scale, s.plate_scale_observable_ppm * 1e-6),
+        "plate_scale_test": scale_test,
+        "checks": scale_checks(plate_scale, plates, s.plate_scale, s.plate_scale_observable_ppm * 1e-6,
+                               s.plate_scale_reason, scale_test),
         "residuals": resid,
         "sequential": {"H_ccs_rcs": H_seq.tolist(), "difference_translation_mm": dt, "difference_rotation_deg": dr},
         "variance_factor": vf,

@@ -1,9 +1,10 @@
 """Plate print scales in the adjustment's report: the ``plate_scale`` block and its check.
 
-``adjusted.plate_scale.<plate>`` = ``{estimate, sigma, observable, prior, prior_sigma, source,
-sigma_if_estimated, field}``: the factor printed / nominal size and its sigma (posterior when
+``adjusted.plate_scale.<plate>`` = ``{estimate, sigma, observable, held, prior, prior_sigma,
+source, sigma_if_estimated, field}``: the factor printed / nominal size and its sigma (posterior when
 estimated; the sigma it is held with otherwise), whether the data make it observable, and the
-value it was held at or weighed against (``source`` "nominal" or "measured"). The check
+value it was held at or weighed against (``source`` "nominal" or "measured"); ``held`` why a
+plate is not estimated ("setting", "not observable", "not significant"; None when estimated). The check
 ``plates.print_scale`` (result ``checks`` format, :mod:`chaincal.checks`) warns when an estimated
 plate is off its nominal size by more than ``3 sigma`` and more than ``0.05 %`` and names the
 size the operator should measure.
@@ -32,7 +33,13 @@ def scale_block(prob: Problem, x: np.ndarray, Ninv: np.ndarray, s) -> dict:
             sigma = math.sqrt(max(float(Ninv[sl, sl][0, 0]), 0.0))
         else:
             sigma = sc.prior_sigma if sc.measured else (s.plate_scale_ppm * 1e-6 or None)
+            if sc.insignificant:
+                sigma = max(sigma or 0.0, sc.sigma_if_estimated or 0.0)
+        held = None if sl is not None else (
+            "not significant" if sc.insignificant else
+            "setting" if s.plate_scale == "nominal" else "not observable")
         out[p] = {"estimate": prob.scale_factor(x, p), "sigma": sigma, "observable": sl is not None,
+                  "held": held,
                   "prior": sc.prior, "prior_sigma": sc.prior_sigma,
                   "source": "measured" if sc.measured else "nominal",
                   "sigma_if_estimated": sc.sigma_if_estimated,
@@ -50,11 +57,14 @@ def _measure_hint(p: str, spec: PlateSpec | None, f: float) -> str:
 
 
 def scale_checks(block: dict, plates: dict[str, PlateSpec] | None = None, mode: str = "estimate",
-                 observable_hint: float | None = None) -> list[dict]:
+                 observable_hint: float | None = None, reason: str | None = None,
+                 test: dict | None = None) -> list[dict]:
     """``plates.print_scale`` checks: a warning per estimated plate that is off, else one pass.
 
-    ``mode`` is the adjustment's ``plate_scale`` setting; ``observable_hint`` its
-    ``plate_scale_observable_ppm`` as a factor (names the held plates that could be estimated).
+    ``mode`` is the adjustment's (resolved) ``plate_scale`` setting; ``observable_hint`` its
+    ``plate_scale_observable_ppm`` as a factor (names the held plates that could be estimated);
+    ``reason`` why "auto" chose the mode (said when plates were held); ``test`` the
+    significance test of the estimated scales (:func:`.solve.scale_significance`).
     """
     hint = observable_hint or 7.5e-4
     out = []
@@ -77,7 +87,18 @@ def scale_checks(block: dict, plates: dict[str, PlateSpec] | None = None, mode: 
         held = [p for p, b in block.items() if not b["observable"]]
         msg = (f"the print scale of {', '.join(tested)} agrees with the nominal size" if tested
                else "no plate's print scale was estimated")
-        if held and mode == "nominal":
+        if test and not test["significant"]:
+            ins = test["plates"]
+            msg = (f"the print scale{'s' if len(ins) > 1 else ''} of {', '.join(ins)} "
+                   f"agree{'' if len(ins) > 1 else 's'} with the nominal size (largest deviation "
+                   f"{test['max_z']:.1f} sigma, below {test['limit']:g}): held there, with the sigma in the budget")
+            held = [p for p in held if p not in ins]
+            if held:
+                msg += f"; {', '.join(held)} held (not observable)"
+        elif held and mode == "nominal" and reason:
+            msg += (f"; {', '.join(held)} held at the {'/'.join(sorted({block[p]['source'] for p in held}))} size "
+                    f"({reason})")
+        elif held and mode == "nominal":
             could = [p for p in held if (block[p]["sigma_if_estimated"] or 1.0) <= hint]
             msg += (f"; {', '.join(held)} held at the {'/'.join(sorted({block[p]['source'] for p in held}))} size "
                     "(settings.plate_scale is nominal"

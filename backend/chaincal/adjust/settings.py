@@ -39,7 +39,13 @@ class AdjustSettings:
         by more than this are re-initialised from their other IPPE solution (flagged).
     plate_scale : ``"estimate"`` (a print-scale factor per plate, estimated where the data make
         it observable, docs/adjustment.md), ``"nominal"`` (every plate held at its nominal or
-        measured size) or None: the bundle's ``settings.plate_scale`` (default ``"nominal"``).
+        measured size), ``"auto"`` (estimate with nest stereo, nominal with certificate nests) or
+        None: the bundle's ``settings.plate_scale`` (default ``"nominal"``). The adjustment's
+        ``settings`` report the resolved mode, ``plate_scale_reason`` why.
+    plate_scale_reason : set by :func:`chaincal.adjust.adjust_result` when ``"auto"`` resolved.
+    plate_scale_significance : test the estimated factors against their priors (chi-square, 99 %)
+        and hold them when the data do not show a print error (the planner's observability
+        analysis turns it off).
     plate_scale_prior_ppm : sigma of an unmeasured plate's print scale before the adjustment
         [ppm]: the prior of an estimated scale (typical prints are 0.1-0.5 % off).
     plate_scale_observable_ppm : a scale is estimated (``observable``) when its posterior sigma is
@@ -70,6 +76,8 @@ class AdjustSettings:
     lsq_max_nfev: int = 12
     link_consistency_deg: float = 0.5
     plate_scale: str | None = None
+    plate_scale_reason: str | None = None
+    plate_scale_significance: bool = True
     plate_scale_prior_ppm: float = 3000.0
     plate_scale_observable_ppm: float = 750.0
     jacobian: str = "analytic"

@@ -209,6 +209,39 @@ def decide_scales(obs: Observations, s: AdjustSettings, prob: Problem | None = N
     return any(before[p] != sc.estimate for p, sc in obs.scales.items())
 
 
+SIGNIFICANCE_Z = 4.0  # a print scale is kept when some plate is this many sigma off its prior
+
+
+def scale_significance(obs: Observations, prob: Problem, x: np.ndarray) -> dict | None:
+    """Significance test of the estimated print scales (self-calibration practice: additional
+    parameters the data do not show to differ from their priors are removed).
+
+    ``z_p = (f_p - prior_p) / sigma_p`` per estimated plate (posterior sigma). When no plate is
+    more than ``SIGNIFICANCE_Z`` sigma off (the ``plates.print_scale`` check's own 3 sigma),
+    every estimated plate is held at its prior (``insignificant``; its posterior sigma stays in
+    the budget as a systematic term). A joint chi-square test was tried first: the plates'
+    factors are strongly correlated, and on rendered exact prints it fired on 2 of 8 runs of
+    Scene A at 99.9 % through the relative scales, whose sigma the chain images' correlated
+    corner errors make optimistic (docs/adjustment.md). Without any test, estimating the
+    factors of exact prints added their noise to H_ccs_rcs (0.89 -> 1.03 mm).
+    Returns ``{plates, z, max_z, limit, significant}`` or None when no scale is estimated.
+    """
+    names = [p for p, sc in obs.scales.items() if sc.estimate]
+    if not names:
+        return None
+    idx = np.concatenate([np.arange(prob.n)[prob.slices[f"scale:{p}"]] for p in names])
+    J = jacobian(prob, x)
+    sig = np.sqrt(np.maximum(np.diag(np.linalg.pinv(J.T @ J))[idx], 1e-30))
+    z = np.array([prob.scale_factor(x, p) - obs.scales[p].prior for p in names]) / sig
+    significant = bool(np.max(np.abs(z)) > SIGNIFICANCE_Z)
+    if not significant:
+        for p, sg in zip(names, sig):
+            sc = obs.scales[p]
+            sc.estimate, sc.insignificant, sc.sigma_if_estimated = False, True, float(sg)
+    return {"plates": names, "z": [float(v) for v in z], "max_z": float(np.max(np.abs(z))),
+            "limit": SIGNIFICANCE_Z, "significant": significant}
+
+
 def adjust_rounds(obs: Observations, s: AdjustSettings):
     """Rounds of (robust solve, outlier rejection, sigma estimate), then the final linear-loss
     solve. Returns ``(problem, x, final least-squares result, residual evaluations)``."""
@@ -229,10 +262,19 @@ def adjust_rounds(obs: Observations, s: AdjustSettings):
             changed |= estimate_sigmas(prob, x, s)
         if not changed:
             break
-    # observability again with the estimated corner sigmas at the adjusted values
-    if decide_scales(obs, s, prob, x):
+    # observability again with the estimated corner sigmas at the adjusted values, then the
+    # significance of the observable ones
+    changed = decide_scales(obs, s, prob, x)
+    if changed:
         new = build_problem(obs, s)
         x = transfer(prob, x, new)
         prob = new
+    if s.plate_scale == "estimate" and s.plate_scale_significance:
+        res = solve(prob, x, "linear", 1.0, max_nfev=0)
+        obs.scale_test = scale_significance(obs, prob, res.x)
+        if obs.scale_test and not obs.scale_test["significant"]:
+            new = build_problem(obs, s)
+            x = transfer(prob, res.x, new)
+            prob = new
     res = solve(prob, x, "linear", 1.0, max_nfev=0)
     return prob, res.x, res, n_iter + res.nfev

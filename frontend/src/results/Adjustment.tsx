@@ -10,6 +10,13 @@ import { AXES6 } from './api';
 import { budgetColour, fmt, pct } from './format';
 import './results.css';
 
+/** Why a print scale was held, in words (`adjusted.plate_scale.<plate>.held`). */
+const HELD_REASON: Record<string, string> = {
+  setting: 'settings.plate_scale',
+  'not observable': 'not observable with these images and captures',
+  'not significant': 'the data agree with this size within 3 σ',
+};
+
 const AXIS_LABEL = ['rx [deg]', 'ry [deg]', 'rz [deg]', 'tx [mm]', 'ty [mm]', 'tz [mm]'];
 
 /** Rotation angle [deg] of A·B⁻¹ (both rotations of 4 × 4 matrices). */
@@ -151,6 +158,7 @@ export function PlateScaleTable(props: { scales: Record<string, PlateScale>; che
                   <td className="nowrap" data-testid={`${t}-${p}-z`}>{z === null ? '—' : fmt(z, 1)}</td>
                   <td className="left" data-testid={`${t}-${p}-status`}>
                     {b.observable ? 'estimated' : `held at ${b.source} size`}
+                    {!b.observable && b.held && <span className="small muted" data-testid={`${t}-${p}-held`}> ({HELD_REASON[b.held] ?? b.held})</span>}
                     {b.observable && b.source === 'measured' && <><br /><span className="small muted">prior: the measured {scalePercent(b.prior)}</span></>}
                     {!b.observable && <><br /><span className="small muted" data-testid={`${t}-${p}-would-be`}>σ if estimated: {b.sigma_if_estimated ? `${fmt(100 * b.sigma_if_estimated, 3)} %` : '—'}</span></>}
                   </td>

@@ -51,6 +51,8 @@ export interface PlateScale {
   sigma: number | null;
   /** True when the data estimated it; false: held at `prior`. */
   observable: boolean;
+  /** Why a plate is held: "setting", "not observable" or "not significant" (null when estimated). */
+  held?: string | null;
   prior: number;
   prior_sigma: number | null;
   source: 'nominal' | 'measured' | string;

@@ -45,7 +45,7 @@ describe('adjustment block', () => {
       sequential: { H_ccs_rcs: H },
       plate_scale: {
         P0: { estimate: 0.9963, sigma: 0.0003, observable: false, prior: 0.9963, prior_sigma: 0.0003, source: 'measured', sigma_if_estimated: 0.00021, field: 'plate_scale.P0' },
-        P1: { estimate: 1, sigma: null, observable: false, prior: 1, prior_sigma: 0.003, source: 'nominal', sigma_if_estimated: 0.0017, field: 'plate_scale.P1' },
+        P1: { estimate: 1, sigma: null, observable: false, held: 'not observable', prior: 1, prior_sigma: 0.003, source: 'nominal', sigma_if_estimated: 0.0017, field: 'plate_scale.P1' },
         P2: { estimate: est, sigma: sig, observable: true, prior: 1, prior_sigma: 0.003, source: 'nominal', sigma_if_estimated: sig, field: 'plate_scale.P2' },
       },
     };
@@ -75,6 +75,8 @@ describe('adjustment block', () => {
     expect(cell('P1', 'pct')).toBe('0.000 %');
     expect(cell('P1', 'sigma')).toBe('—');
     expect(cell('P1', 'status')).toMatch(/^held at nominal size/);
+    expect(screen.getByTestId('a-plate-scale-P1-held').textContent).toBe(' (not observable with these images and captures)');
+    expect(screen.queryByTestId('a-plate-scale-P0-held')).toBeNull(); // no reason given: none shown
     expect(screen.getByTestId('a-plate-scale-P1-would-be').textContent).toBe(`σ if estimated: ${(100 * 0.0017).toFixed(3)} %`);
     expect(cell('P1', 'check')).toBe('—');
     expect(screen.queryByTestId('a-plate-scale-P1-badge')).toBeNull();
