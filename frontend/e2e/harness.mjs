@@ -1,11 +1,12 @@
 // Test harness: a real chaincal service on a free port with a temporary data directory, and
 // Debian's Chromium driven by playwright-core (never a downloaded browser).
-import { spawn, execFileSync } from 'node:child_process';
-import { existsSync, mkdirSync, mkdtempSync, rmSync } from 'node:fs';
+import { spawn, execFile, execFileSync } from 'node:child_process';
+import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:fs';
 import { createServer } from 'node:net';
 import { tmpdir } from 'node:os';
 import { dirname, join, resolve } from 'node:path';
 import { fileURLToPath } from 'node:url';
+import { promisify } from 'node:util';
 import { chromium } from 'playwright-core';
 
 export const ROOT = resolve(dirname(fileURLToPath(import.meta.url)), '../..');
@@ -102,4 +103,21 @@ export function coreResult(bundleDir) {
 export function ensureDir(d) {
   mkdirSync(d, { recursive: true });
   return d;
+}
+
+const ZIP_SCRIPT = `
+import pathlib, sys, zipfile
+src = pathlib.Path(sys.argv[1])
+with zipfile.ZipFile(sys.argv[2], "w") as z:
+    for p in sorted(src.rglob("*")):
+        if p.is_file() and p.name != "truth.json":
+            z.write(p, p.relative_to(src).as_posix())
+`;
+
+/** A bundle folder as the zip an operator uploads (without truth.json); returns its bytes.
+ * Asynchronous: a synchronous child process blocks Node long enough for the service to close
+ * an idle keep-alive connection that the next fetch then writes into (EPIPE). */
+export async function zipBundle(dir, out = join(tempDir('chaincal-zip-'), 'bundle.zip')) {
+  await promisify(execFile)(PYTHON, ['-c', ZIP_SCRIPT, dir, out]);
+  return readFileSync(out);
 }

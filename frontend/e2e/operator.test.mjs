@@ -13,11 +13,10 @@
 // *New revision*; on a revision, a capture 5° off shows its failing check on its card and
 // finalising needs a reason. Screenshots at 768×1024 carry a `-portrait` suffix.
 import assert from 'node:assert/strict';
-import { execFileSync } from 'node:child_process';
 import { copyFileSync, readFileSync, rmSync, statSync } from 'node:fs';
 import { join } from 'node:path';
 import { after, before, test } from 'node:test';
-import { ensureDir, launchBrowser, PYTHON, ROOT, SCREENSHOTS, simulate, startService, tempDir } from './harness.mjs';
+import { ensureDir, launchBrowser, ROOT, SCREENSHOTS, simulate, startService, tempDir, zipBundle } from './harness.mjs';
 
 const DOCS = process.env.CHAINCAL_DOCS_IMG === '1';
 let svc;
@@ -63,25 +62,12 @@ async function waitJobs(id, n) {
   throw new Error('jobs did not finish');
 }
 
-function zipBundle(dir) {
-  const out = join(tempDir('chaincal-zip-'), 'bundle.zip');
-  execFileSync(PYTHON, ['-c', `
-import pathlib, sys, zipfile
-src = pathlib.Path(sys.argv[1])
-with zipfile.ZipFile(sys.argv[2], "w") as z:
-    for p in sorted(src.rglob("*")):
-        if p.is_file() and p.name != "truth.json":
-            z.write(p, p.relative_to(src).as_posix())
-`, dir, out]);
-  return readFileSync(out);
-}
-
 before(async () => {
   bundleDir = join(tempDir('chaincal-e2e-op-'), 'A');
   simulate(bundleDir, { scene: 'A', seed: 1, scale: 0.25, captures: 3, shots: 2, shotImages: true });
   bundle = JSON.parse(readFileSync(join(bundleDir, 'session.json'), 'utf8'));
   truth = JSON.parse(readFileSync(join(bundleDir, 'truth.json'), 'utf8'));
-  bundleZip = zipBundle(bundleDir);
+  bundleZip = await zipBundle(bundleDir);
   svc = await startService();
   br = await launchBrowser();
 });

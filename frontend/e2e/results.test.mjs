@@ -14,7 +14,7 @@ import { join } from 'node:path';
 import { promisify } from 'node:util';
 import { after, before, test } from 'node:test';
 import { chromium } from 'playwright-core';
-import { CHROMIUM, PYTHON, ROOT, ensureDir, SCREENSHOTS, startService, tempDir } from './harness.mjs';
+import { CHROMIUM, PYTHON, ROOT, ensureDir, SCREENSHOTS, startService, tempDir, zipBundle } from './harness.mjs';
 
 const W = 1024;
 const H = 768;
@@ -339,17 +339,9 @@ test('print scale of the plates: a row per plate, each estimate within 3 shown Ï
   doc.settings = { ...(doc.settings ?? {}), plate_scale: 'estimate' };
   writeFileSync(sj, JSON.stringify(doc, null, 1));
   const truth = JSON.parse(readFileSync(join(dir, 'truth.json'), 'utf8')).plate_scale;
-  const zip = join(dir, '..', 'bundle.zip');
-  await run(PYTHON, ['-c', `
-import pathlib, sys, zipfile
-src = pathlib.Path(sys.argv[1])
-with zipfile.ZipFile(sys.argv[2], "w") as z:
-    for p in sorted(src.rglob("*")):
-        if p.is_file() and p.name != "truth.json":
-            z.write(p, p.relative_to(src).as_posix())
-`, dir, zip]);
+  const zipBytes = await zipBundle(dir, join(dir, '..', 'bundle.zip'));
   const form = new FormData();
-  form.append('file', new Blob([readFileSync(zip)]), 'bundle.zip');
+  form.append('file', new Blob([zipBytes]), 'bundle.zip');
   const { session_id: sid } = await api('/api/bundles', { method: 'POST', body: form });
   rmSync(join(dir, '..'), { recursive: true, force: true });
 
