@@ -23,16 +23,16 @@ from chaincal.bundle import load_bundle
 from chaincal.geometry import pose_difference
 from chaincal.pipeline import PipelineSettings, run_pipeline
 from chaincal.simulate import simulate_scene
-
-
-PLATES = {"A": ["P0", "P1", "P2"], "B": ["P0", "P1", "P2", "P3"]}
+from chaincal.simulate.cameras import plate_specs
 
 
 def print_errors(scene: str, seed: int, lo: float, hi: float) -> dict:
     """Every plate off by a magnitude uniform in [lo, hi] with a random sign (the issue's
-    "every plate 0.15-0.45 % off"), from a stream of its own."""
+    "every plate 0.15-0.45 % off"), from a stream of its own; ``chaincal.simulate.print_scales``
+    draws the uniform +-spread case (its stream differs, and the figures in docs/adjustment.md
+    were drawn with this one)."""
     rng = np.random.default_rng([seed, 15])
-    return {p: 1.0 + float(rng.choice([-1.0, 1.0]) * rng.uniform(lo, hi)) for p in PLATES[scene]}
+    return {p: 1.0 + float(rng.choice([-1.0, 1.0]) * rng.uniform(lo, hi)) for p in plate_specs(scene)}
 
 
 def one(job):

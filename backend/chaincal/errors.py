@@ -50,7 +50,13 @@ class ImageError(ChaincalError):
 
 
 class DetectionError(ChaincalError):
-    """A plate was not found, or its pose is not trustworthy (too few corners, ambiguous, ...)."""
+    """A plate was not found, or its pose is not trustworthy (too few corners, ambiguous, ...).
+
+    ``camera_fit`` is True when the likely cause is the camera's intrinsics (or the plate's
+    specification) not fitting the image: the caller names the camera as the field.
+    """
+
+    camera_fit = False
 
 
 class GeometryError(ChaincalError):

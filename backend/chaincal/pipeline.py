@@ -177,8 +177,7 @@ def plate_poses_in_image(dets: dict[str, PlateDetection], image_name: str, wante
         try:
             out[p] = estimate_pose(dets[p], camera, image_name, limits)
         except DetectionError as e:
-            if e.field is None and camera_key and ("reprojection RMS" in e.message
-                                                   or "behind the camera" in e.message):
+            if e.field is None and camera_key and e.camera_fit:
                 e.field = f"cameras.{camera_key}"  # intrinsics (or the plate) do not fit the image
             raise
     return out

@@ -220,10 +220,9 @@ def scale_significance(obs: Observations, prob: Problem, x: np.ndarray) -> dict 
     more than ``SIGNIFICANCE_Z`` sigma off (the ``plates.print_scale`` check's own 3 sigma),
     every estimated plate is held at its prior (``insignificant``; its posterior sigma stays in
     the budget as a systematic term). A joint chi-square test was tried first: the plates'
-    factors are strongly correlated, and on rendered exact prints it fired on 2 of 8 runs of
-    Scene A at 99.9 % through the relative scales, whose sigma the chain images' correlated
-    corner errors make optimistic (docs/adjustment.md). Without any test, estimating the
-    factors of exact prints added their noise to H_ccs_rcs (0.89 -> 1.03 mm).
+    factors are strongly correlated, and on rendered exact prints (with the area-integrating
+    renderer of branch ``area-render``) it fired on 2 of 8 runs of Scene A at 99.9 % through the
+    relative scales, whose sigma correlated corner errors make optimistic (docs/adjustment.md).
     Returns ``{plates, z, max_z, limit, significant}`` or None when no scale is estimated.
     """
     names = [p for p, sc in obs.scales.items() if sc.estimate]
@@ -269,12 +268,12 @@ def adjust_rounds(obs: Observations, s: AdjustSettings):
         new = build_problem(obs, s)
         x = transfer(prob, x, new)
         prob = new
-    if s.plate_scale == "estimate" and s.plate_scale_significance:
-        res = solve(prob, x, "linear", 1.0, max_nfev=0)
-        obs.scale_test = scale_significance(obs, prob, res.x)
-        if obs.scale_test and not obs.scale_test["significant"]:
-            new = build_problem(obs, s)
-            x = transfer(prob, res.x, new)
-            prob = new
     res = solve(prob, x, "linear", 1.0, max_nfev=0)
+    if s.plate_scale == "estimate" and s.plate_scale_significance:
+        obs.scale_test = scale_significance(obs, prob, res.x)
+        if obs.scale_test and not obs.scale_test["significant"]:  # solve again without the factors
+            new = build_problem(obs, s)
+            prob, x = new, transfer(prob, res.x, new)
+            n_iter += res.nfev
+            res = solve(prob, x, "linear", 1.0, max_nfev=0)
     return prob, res.x, res, n_iter + res.nfev
