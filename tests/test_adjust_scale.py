@@ -74,16 +74,20 @@ def test_exact_observations_recover_every_print_scale():
 
 
 def test_observability_is_decided_per_plate():
-    """Default capture spread (+-100 mm): the common scale of the chain is weak; the plate with the
-    largest sigma is held at nominal and the rest re-evaluated. ``nominal`` holds them all."""
+    """Default capture spread (+-100 mm): the common scale of the chain is weak; with an
+    observability limit of 750 ppm the plate with the largest sigma is held at nominal, with its
+    prior sigma in the budget, and the rest re-evaluated. ``nominal`` holds them all."""
     design = {**WIDE, "capture_spread_mm": 100.0}
-    bundle, res, truth, adj = _run(design, noise=True)
+    bundle, res, truth, adj = _run(design, noise=True, settings=AdjustSettings(
+        corner_sigma=0.1, plate_scale="estimate", plate_scale_observable_ppm=750.0))
     held = adjust_result(bundle, res, AdjustSettings(corner_sigma=0.1, plate_scale="nominal"))
     ps = adj["plate_scale"]
     print("\nsigma if estimated [%]:", {p: round(100 * b["sigma_if_estimated"], 4) for p, b in ps.items()},
           "observable:", [p for p, b in ps.items() if b["observable"]])
     assert not ps["P0"]["observable"] and ps["P0"]["sigma_if_estimated"] > 7.5e-4
-    assert ps["P0"]["estimate"] == 1.0 and ps["P0"]["sigma"] is None  # held, no systematic term asked
+    # held where nothing narrowed its prior: the prior sigma (0.3 %) is a systematic term
+    assert ps["P0"]["estimate"] == 1.0 and ps["P0"]["sigma"] == ps["P0"]["prior_sigma"] == 0.003
+    assert adj["budget"]["systematic_terms"]["scale:P0"]["sigma"] == 0.003
     for b in ps.values():
         if b["held"] == "not significant":
             assert b["sigma"] == b["sigma_if_estimated"] <= 7.5e-4 and b["estimate"] == 1.0
@@ -103,7 +107,7 @@ def test_observability_is_decided_per_plate():
 
 def test_measured_scale_is_held_with_its_sigma_in_the_budget():
     design = {**WIDE, "capture_spread_mm": 100.0, "print_scale": {"P0": 0.9963}}
-    bundle, res, truth, nominal = _run(design)
+    bundle, res, truth, nominal = _run(design, settings=AdjustSettings(corner_sigma=0.1, plate_scale="nominal"))
     doc = bundle.model_dump(mode="json", exclude_none=True)
     doc["plate_scale"] = {"P0": {"factor": 0.9963, "sigma": 0.0002}}
     b2 = Bundle.model_validate(doc)
@@ -158,21 +162,23 @@ def test_predicted_scale_sigma_matches_monte_carlo():
 
 def test_planner_says_how_to_make_the_scales_observable():
     from chaincal.planner import _scale_advice, scale_analysis
-    base = scale_analysis({"scene": "A", "scale": 0.5, "seed": 2})
+    one = {"scene": "A", "scale": 0.5, "seed": 2, "captures": 1}
+    base = scale_analysis(one)
     held = [p for p, b in base["plate_scale"].items() if not b["observable"]]
-    assert held and base["print_scale_effect_mm"] > 1.0  # unmeasured 0.3 % prints: mm in H_ccs_rcs
-    wide = scale_analysis({"scene": "A", "scale": 0.5, "seed": 2, "capture_spread_mm": 300.0})
-    assert all(b["observable"] for b in wide["plate_scale"].values()) and wide["print_scale_effect_mm"] == 0.0
-    tip = _scale_advice({"scene": "A", "scale": 0.5, "seed": 2})
+    # one capture: nothing ties the last plate's scale (unmeasured 0.3 % prints: mm in H_ccs_rcs)
+    assert held == ["P2"] and base["plate_scale"]["P2"]["sigma_if_estimated"] > 1.5e-3
+    assert base["print_scale_effect_mm"] > 1.0
+    tip = _scale_advice(one)
     print("\n" + tip)
     assert f"Print scales of {', '.join(held)} are not observable" in tip
     assert f"sigma_t {base['print_scale_effect_mm']:.2f} mm" in tip
-    import re
-    sp = float(re.search(r"capture_spread_mm (\d+)", tip).group(1))
-    at = scale_analysis({"scene": "A", "scale": 0.5, "seed": 2, "capture_spread_mm": sp})
-    assert 100 < sp <= 300 and all(b["observable"] for b in at["plate_scale"].values())
+    at = scale_analysis({**one, "captures": 3})
+    assert "3 captures from different robot positions (captures 3) make them observable" in tip
+    assert all(b["observable"] for b in at["plate_scale"].values()) and at["print_scale_effect_mm"] == 0.0
     assert f"sigma_t {at['sigma_translation_mm']:.2f} mm with the scales estimated" in tip
     assert "or auto with nest stereo" in tip
+    # three captures close together: a wider spread is what the advice can offer, or nothing
+    assert "Print scales: every plate's is observable" in _scale_advice({**one, "captures": 3})
 
 
 def test_significance_test_holds_exact_prints():

@@ -3,13 +3,11 @@ scale 0.5, 3 captures (+-100 mm, the default), 2 images per link, nests by stere
 printed 0.15-0.45 % off its nominal size (the issue's scenario; fixed factors below; Scene A
 seed 1, Scene B seed 0), and the same bundles with exact prints.
 
-``settings.plate_scale = "auto"`` estimates the scales with nest stereo: better than the
-sequential chain with print errors; with exact prints the significance test holds them, so the
-result is the nominal adjustment's. With certificate nests "auto" holds them and says why.
-What is not reached on these rendered images (issue 15 stays open, docs/adjustment.md): half the
-sequential error, factors within 3 sigma, and in Scene B the estimate is worse than holding the
-nominal sizes; the corners' errors are correlated within an image (about 0.15 px, patterned),
-which the model treats as independent.
+``settings.plate_scale = "auto"`` estimates the scales with nest stereo: at most half the
+sequential chain's error with print errors, every factor within 3 sigma of its true value (issue
+15's done-when; bench/plate_scale.py shows it over 10 seeds); with exact prints the significance
+test holds them, so the result is the nominal adjustment's. With certificate nests "auto" holds
+them and says why.
 """
 from __future__ import annotations
 
@@ -69,7 +67,7 @@ def test_print_errors_estimated_halve_the_error(scene):
     assert auto["adjusted"]["settings"]["plate_scale"] == "estimate"
     assert "nest stereo" in auto["adjusted"]["settings"]["plate_scale_reason"]
     assert auto["solution"] == "adjusted" and auto["H_ccs_rcs"] == auto["adjusted"]["H_ccs_rcs"]
-    assert e["auto"][0] <= 0.8 * e["sequential"][0]
+    assert e["auto"][0] <= 0.5 * e["sequential"][0]
     test = auto["adjusted"]["plate_scale_test"]
     assert test["significant"] and test["max_z"] > test["limit"] == 4.0
     for p, b in auto["adjusted"]["plate_scale"].items():
@@ -77,9 +75,8 @@ def test_print_errors_estimated_halve_the_error(scene):
         print(f"  {p}: {100 * (b['estimate'] - 1):+.3f} % +- {100 * b['sigma']:.3f} % (truth "
               f"{100 * (truth['plate_scale'][p] - 1):+.3f} %, z {z:+.2f})")
         assert b["observable"] and b["held"] is None
-        # the right sign and within 0.2 % of the truth (not within 3 sigma: see the docstring)
+        assert abs(z) <= 3.0 and 0 < b["sigma"] < 1e-3
         assert (b["estimate"] - 1) * (truth["plate_scale"][p] - 1) > 0
-        assert abs(b["estimate"] - truth["plate_scale"][p]) < 0.002
     # the result's checks name the plates that are off and the size to measure
     warn = [c for c in auto["checks"] if c["id"] == "plates.print_scale" and c["status"] == "warn"]
     ps = auto["adjusted"]["plate_scale"]

@@ -283,16 +283,18 @@ def _scale_advice(design: dict, spreads=(200.0, 300.0, 400.0, 500.0)) -> str:
     would = ", ".join(f"{100 * ps[p]['sigma_if_estimated']:.2f} %" for p in held)
     text = (f"Print scales of {', '.join(held)} are not observable (sigma would be {would}): unmeasured prints "
             f"(+-{AdjustSettings().plate_scale_prior_ppm / 1e4:.1f} %) put sigma_t {eff:.2f} mm into H_ccs_rcs; ")
-    for sp in spreads:
-        if sp <= float(d.get("capture_spread_mm") or 0):
-            continue
-        r = scale_analysis({**d, "capture_spread_mm": sp})
+    tries = []
+    if int(d.get("captures") or 1) < 3:
+        tries.append(({"captures": 3}, "3 captures from different robot positions (captures 3)"))
+    tries += [({"capture_spread_mm": sp}, f"captures from robot positions up to {2 * sp:.0f} mm apart "
+               f"(capture_spread_mm {sp:.0f})") for sp in spreads if sp > float(d.get("capture_spread_mm") or 0)]
+    for change, what in tries:
+        r = scale_analysis({**d, **change})
         if all(b["observable"] for b in r["plate_scale"].values()):
-            return text + (f"captures from robot positions up to {2 * sp:.0f} mm apart (capture_spread_mm {sp:.0f}) "
-                           f"make them observable and give sigma_t {r['sigma_translation_mm']:.2f} mm "
+            return text + (f"{what} make them observable and give sigma_t {r['sigma_translation_mm']:.2f} mm "
                            "with the scales estimated; or measure the plates (plate_scale in the bundle)." + AUTO_NOTE)
-    return text + ("measure the plates (plate_scale in the bundle): wider capture spreads do not make them "
-                   "observable." + AUTO_NOTE)
+    return text + ("measure the plates (plate_scale in the bundle): more captures and wider capture spreads do "
+                   "not make them observable." + AUTO_NOTE)
 
 
 AUTO_NOTE = (" A calibration estimates them only with settings.plate_scale estimate, or auto with nest "

@@ -106,6 +106,21 @@ class PlateScale:
     sigma_if_estimated: float | None = None
     insignificant: bool = False
 
+    def held_sigma(self, s) -> float:
+        """Sigma of the factor when held (a systematic term of the budget; 0: none).
+
+        Measured: its measured sigma. Unmeasured: ``plate_scale_ppm`` of the settings ``s``; when
+        the scales are estimated (``s.plate_scale == "estimate"``) but this plate is not
+        observable, at least its prior sigma: nothing narrowed what a print is known to be.
+        Insignificant: at least the posterior sigma the data gave.
+        """
+        sig = self.prior_sigma if self.measured else s.plate_scale_ppm * 1e-6
+        if self.insignificant:
+            return max(sig, self.sigma_if_estimated or 0.0)
+        if s.plate_scale == "estimate":
+            sig = max(sig, self.prior_sigma)
+        return sig
+
 
 def _fwd(H: np.ndarray, w: np.ndarray, y: np.ndarray):
     """For ``y' = R y + t`` of a pose block: d y'/d(w, v) (n, 3, 6) at ``y' = y`` (n, 3) mapped."""

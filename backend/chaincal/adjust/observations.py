@@ -41,15 +41,13 @@ class Observations:
     scale_test: dict | None = None  # significance test of the estimated print scales (solve)
 
     def all_consider(self, s: AdjustSettings) -> list[tuple[str, str, float]]:
-        """The consider terms plus the print scale of every plate that is held (not estimated):
-        its measured sigma, or ``plate_scale_ppm`` for an unmeasured plate (0: none)."""
+        """The consider terms plus the print scale of every plate that is held (not estimated),
+        with :meth:`PlateScale.held_sigma` (0: none)."""
         out = list(self.consider)
         for p, sc in (self.scales or {}).items():
             if sc.estimate:
                 continue
-            sig = sc.prior_sigma if sc.measured else s.plate_scale_ppm * 1e-6
-            if sc.insignificant:  # held because the data agree with the prior: their own sigma
-                sig = max(sig, sc.sigma_if_estimated or 0.0)
+            sig = sc.held_sigma(s)
             if sig > 0:
                 out.append((f"scale:{p}", "systematic: plate print scale", sig))
         return out

@@ -32,9 +32,7 @@ def scale_block(prob: Problem, x: np.ndarray, Ninv: np.ndarray, s) -> dict:
         if sl is not None:
             sigma = math.sqrt(max(float(Ninv[sl, sl][0, 0]), 0.0))
         else:
-            sigma = sc.prior_sigma if sc.measured else (s.plate_scale_ppm * 1e-6 or None)
-            if sc.insignificant:
-                sigma = max(sigma or 0.0, sc.sigma_if_estimated or 0.0)
+            sigma = sc.held_sigma(s) or None
         held = None if sl is not None else (
             "not significant" if sc.insignificant else
             "setting" if s.plate_scale == "nominal" else "not observable")

@@ -43,15 +43,16 @@ class AdjustSettings:
         None: the bundle's ``settings.plate_scale`` (default ``"nominal"``). The adjustment's
         ``settings`` report the resolved mode, ``plate_scale_reason`` why.
     plate_scale_reason : set by :func:`chaincal.adjust.adjust_result` when ``"auto"`` resolved.
-    plate_scale_significance : test the estimated factors against their priors (chi-square, 99 %)
-        and hold them when the data do not show a print error (the planner's observability
-        analysis turns it off).
+    plate_scale_significance : test the estimated factors against their priors (held when no
+        plate is more than 4 sigma off: the data do not show a print error; the planner's
+        observability analysis turns it off).
     plate_scale_prior_ppm : sigma of an unmeasured plate's print scale before the adjustment
         [ppm]: the prior of an estimated scale (typical prints are 0.1-0.5 % off).
     plate_scale_observable_ppm : a scale is estimated (``observable``) when its posterior sigma is
-        at most this [ppm]; otherwise it is held at the nominal (or measured) value, and its
-        uncertainty enters the budget as a systematic term (``plate_scale_ppm``, or the measured
-        sigma).
+        at most this [ppm] and at most half its prior sigma; otherwise it is held at the nominal
+        (or measured) value, and its uncertainty enters the budget as a systematic term (the
+        measured sigma; for an unmeasured plate ``plate_scale_ppm``, and at least
+        ``plate_scale_prior_ppm`` when the scales are estimated).
     jacobian : ``"analytic"`` (the model's own derivatives, :meth:`Problem.jacobian`) or
         ``"finite-difference"`` (central differences grouped by the sparsity; slower, kept as the
         reference the analytic one is tested against).
@@ -79,7 +80,7 @@ class AdjustSettings:
     plate_scale_reason: str | None = None
     plate_scale_significance: bool = True
     plate_scale_prior_ppm: float = 3000.0
-    plate_scale_observable_ppm: float = 750.0
+    plate_scale_observable_ppm: float = 1500.0
     jacobian: str = "analytic"
 
     def to_dict(self) -> dict:

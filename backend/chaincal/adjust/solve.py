@@ -220,9 +220,8 @@ def scale_significance(obs: Observations, prob: Problem, x: np.ndarray) -> dict 
     more than ``SIGNIFICANCE_Z`` sigma off (the ``plates.print_scale`` check's own 3 sigma),
     every estimated plate is held at its prior (``insignificant``; its posterior sigma stays in
     the budget as a systematic term). A joint chi-square test was tried first: the plates'
-    factors are strongly correlated, and on rendered exact prints (with the area-integrating
-    renderer of branch ``area-render``) it fired on 2 of 8 runs of Scene A at 99.9 % through the
-    relative scales, whose sigma correlated corner errors make optimistic (docs/adjustment.md).
+    factors are strongly correlated, and on rendered exact prints it fired on 2 of 8 runs of
+    Scene A at 99.9 % through the relative scales (docs/adjustment.md).
     Returns ``{plates, z, max_z, limit, significant}`` or None when no scale is estimated.
     """
     names = [p for p, sc in obs.scales.items() if sc.estimate]

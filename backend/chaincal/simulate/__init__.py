@@ -22,8 +22,8 @@ Rendering: for every output pixel the undistorted normalised image coordinates a
 from a coarse grid computed with :meth:`CameraModel.normalize`; the ray is intersected with each
 plate plane (a homography per plate), mapped into a pre-filtered texture of the board made with
 :func:`targets.render_plate` at about the image's sampling, composited by depth over a textured
-grey background, then blurred (sigma 0.6 px) and corrupted with Gaussian noise (sigma 2 grey
-levels).
+grey background, then blurred (sigma 0.6 px) and corrupted with Gaussian noise (sigma 8 grey
+levels; render.py says why).
 
 Print errors (``print_scale``): a plate may be printed at a scale factor ``s`` other than 1 (the
 chessboard and markers are ``s`` times their nominal size, scaled about the plate origin, the

@@ -3,9 +3,17 @@
 :func:`render_view`: for every output pixel the undistorted normalised image coordinates are
 interpolated from a coarse grid computed with :meth:`CameraModel.normalize`; the ray is
 intersected with each plate plane (a homography per plate), mapped into a pre-filtered texture of
-the board made with :func:`targets.render_plate` at about the image's sampling, composited by
+the board made with :func:`targets.render_plate` at about twice the image's sampling, sampled at
+2 x 2 points per pixel and averaged (the sensor integrates over the pixel's area), composited by
 depth over a textured grey background, then blurred (sigma 0.6 px) and corrupted with Gaussian
-noise (sigma 2 grey levels).
+noise (sigma 8 grey levels).
+
+The noise is set so that the rendered corners scatter about their true positions as much as the
+real reference photographs' corners scatter about their fitted poses (0.09-0.13 px RMS after a
+pose fit at scale 0.5 against 0.14-0.23 px in tests/data; docs/decisions.md). With 2 grey levels
+and point sampling the corners were as far off (0.03-0.18 px), but by an aliasing pattern shared
+by neighbouring corners instead of noise, which no real sensor (it integrates over each pixel's
+area) shows.
 """
 
 from __future__ import annotations
@@ -20,8 +28,9 @@ from ..geometry import CameraModel, inv_H, transform_points
 from ..targets import PlateSpec, render_plate
 from .cameras import scaled_spec
 
-IMAGE_NOISE_SIGMA = 2.0
+IMAGE_NOISE_SIGMA = 8.0
 IMAGE_BLUR_SIGMA = 0.6
+PIXEL_SAMPLES = 2  # per pixel and axis: the print is integrated over the pixel's area
 
 
 @dataclass
@@ -204,7 +213,7 @@ def render_view(cam: CameraModel, H_cam_w: np.ndarray, plates: list[ScenePlate],
     H_cam_w : (4, 4) scene frame -> camera frame.
     plates : plates in the scene frame.
     rng : random generator for background texture and image noise.
-    noise : add Gaussian image noise (sigma 2 grey levels).
+    noise : add Gaussian image noise (sigma ``IMAGE_NOISE_SIGMA`` grey levels).
     marks : optional list of (point (3,) in the scene frame, radius mm): dark discs facing the
         camera (evaluation reference marks).
 
@@ -256,11 +265,11 @@ def _composite_plate(img: np.ndarray, zbuf: np.ndarray, cam: CameraModel, grid,
     c1 = min(W, (cols[-1] + 2) * step)
     if r1 <= r0 or c1 <= c0:
         return
-    if front:
-        tex, ppm, off = _texture(plate, _max_px_per_mm(cam, H_cam_p, plate))
+    if front:  # the texture is made for the sub-pixel samples' spacing
+        tex, ppm, off = _texture(plate, PIXEL_SAMPLES * _max_px_per_mm(cam, H_cam_p, plate))
     white = 212.0 * plate.brightness
     black = 28.0
-    chunk = max(1, int(4_000_000 // max(1, c1 - c0)))
+    chunk = max(2, int(1_000_000 // max(1, c1 - c0)))
     for ra in range(r0, r1, chunk):
         rb = min(r1, ra + chunk)
         xn, yn = _norm_coords(grid, ra, rb, c0, c1)
@@ -273,12 +282,7 @@ def _composite_plate(img: np.ndarray, zbuf: np.ndarray, cam: CameraModel, grid,
         sub_img = img[ra:rb, c0:c1]
         sub_z = zbuf[ra:rb, c0:c1]
         if front:
-            tu = (X + off) * ppm - 0.5
-            tv = (Y + off) * ppm - 0.5
-            s = cv2.remap(tex, tu, tv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                          borderValue=(1.0, 0.0, 0.0, 0.0))
-            val = black + (white - black) * s[..., 0]
-            alpha = s[..., 1]
+            val, alpha = _sample_print(tex, ppm, off, G, xn, yn, black, white)
         else:  # back side of the plate: plain grey
             inside_f = ((X > x0) & (X < x1) & (Y > y0) & (Y < y1)).astype(np.float32)
             val = np.full(X.shape, 85.0, np.float32)
@@ -290,6 +294,48 @@ def _composite_plate(img: np.ndarray, zbuf: np.ndarray, cam: CameraModel, grid,
         sub_img[sel] = a * val[sel] + (1 - a) * sub_img[sel]
         hard = sel & (alpha > 0.5)
         sub_z[hard] = depth[hard]
+
+
+def _sample_print(tex, ppm: float, off: float, G, xn: np.ndarray, yn: np.ndarray,
+                  black: float, white: float) -> tuple[np.ndarray, np.ndarray]:
+    """Intensity and coverage of the print over each pixel of a block (h, w) float32.
+
+    The sensor integrates light over a pixel's area: the texture is sampled at
+    ``PIXEL_SAMPLES`` x ``PIXEL_SAMPLES`` points spread evenly over each pixel (their normalised
+    coordinates from the local derivative of ``xn``, ``yn``, which vary smoothly) and averaged,
+    premultiplied by coverage. One sample per pixel (point sampling a texture pre-filtered for
+    the nearest part of the plate) biased the corners by up to ~0.1 px where the plate is seen
+    at an angle or small (docs/adjustment.md). Returns ``(value, alpha)``: the average of
+    ``alpha * intensity`` divided by the average ``alpha`` (0 where nothing is covered), and
+    the average coverage.
+    """
+    k = PIXEL_SAMPLES
+    offs = (np.arange(k) + 0.5) / k - 0.5
+    if k > 1 and xn.shape[0] > 1 and xn.shape[1] > 1:
+        xu, xv = np.gradient(xn, axis=1), np.gradient(xn, axis=0)
+        yu, yv = np.gradient(yn, axis=1), np.gradient(yn, axis=0)
+    else:
+        offs = np.zeros(1)
+        xu = xv = yu = yv = 0.0
+    acc = np.zeros(xn.shape, np.float32)
+    cov = np.zeros(xn.shape, np.float32)
+    for dv in offs:
+        for du in offs:
+            xs = xn + du * xu + dv * xv
+            ys = yn + du * yu + dv * yv
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv_w = 1.0 / (G[2][0] * xs + G[2][1] * ys + G[2][2])
+                tu = ((G[0][0] * xs + G[0][1] * ys + G[0][2]) * inv_w + off) * ppm - 0.5
+                tv = ((G[1][0] * xs + G[1][1] * ys + G[1][2]) * inv_w + off) * ppm - 0.5
+            smp = cv2.remap(tex, tu.astype(np.float32), tv.astype(np.float32), cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=(1.0, 0.0, 0.0, 0.0))
+            acc += smp[..., 1] * smp[..., 0]
+            cov += smp[..., 1]
+    n = float(len(offs) ** 2)
+    alpha = cov / n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inten = np.where(cov > 0, acc / np.maximum(cov, 1e-12), 1.0)
+    return black + (white - black) * inten, alpha
 
 
 def _draw_mark(img: np.ndarray, cam: CameraModel, H_cam_w: np.ndarray, p_w: np.ndarray,
