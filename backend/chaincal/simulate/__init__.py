@@ -21,7 +21,8 @@ Frames (all lengths mm, angles deg, ``H_a_b`` maps points of frame b into frame 
 Rendering: for every output pixel the undistorted normalised image coordinates are interpolated
 from a coarse grid computed with :meth:`CameraModel.normalize`; the ray is intersected with each
 plate plane (a homography per plate), mapped into a pre-filtered texture of the board made with
-:func:`targets.render_plate` at about the image's sampling, composited by depth over a textured
+:func:`targets.render_plate` at about twice the image's sampling and averaged over 2 x 2 samples
+per pixel (the sensor integrates over the pixel's area), composited by depth over a textured
 grey background, then blurred (sigma 0.6 px) and corrupted with Gaussian noise (sigma 8 grey
 levels; render.py says why).
 
