@@ -48,6 +48,8 @@ def test_demo_fills_an_empty_store_with_computed_sessions(tmp_path):
             sessions = c.get("/api/sessions").json()
             assert sorted(s["name"].split(" seed")[0] for s in sessions) == ["Scene A"] * 2 + ["Scene B"] * 2
             assert {s["state"] for s in sessions} == {"computed"}
+            # the demo takes seeds whose results pass every check (small images can cost corners)
+            assert [(s["figures"]["n_checks_failed"], s["figures"]["n_checks_warned"]) for s in sessions] == [(0, 0)] * 4
             for s in sessions:
                 doc = c.get(f"/api/sessions/{s['id']}/result").json()
                 assert doc["format"] == "chaincal-result/1"
@@ -63,3 +65,16 @@ def test_demo_fills_an_empty_store_with_computed_sessions(tmp_path):
             assert len(c.get("/api/sessions").json()) == 4
     finally:
         srv.stop()
+
+
+def test_demo_skips_a_seed_whose_result_warns(tmp_path):
+    """Scene A seed 4 at the demo's scale 0.25 leaves P0 only 4 corners in chain/01.png (a
+    plates.corners warning): the demo takes seed 5 instead and removes seed 4's folder."""
+    from chaincal.service.demo import DEMO_ROBOT_SEED, _pick_bundle
+
+    said = []
+    seed, out = _pick_bundle(tmp_path, "A", 4, set(), said.append,
+                             dict(scale=0.25, captures=3, shots=10, robot_seed=DEMO_ROBOT_SEED))
+    assert (seed, out.name) == (5, "scene-a-seed5") and (out / "session.json").is_file()
+    assert not (tmp_path / "scene-a-seed4").exists()
+    assert any("seed 4 at scale 0.25: check plates.corners warns" in s and "P0 has only 4 corners" in s for s in said)

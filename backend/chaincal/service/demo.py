@@ -19,20 +19,55 @@ from .store import import_bundle
 
 log = logging.getLogger("chaincal.demo")
 
-DEMO_SCENES = (("A", 1), ("A", 4), ("B", 2), ("B", 3))
+DEMO_SCENES = (("A", 1), ("A", 5), ("B", 2), ("B", 4))  # each passes every check at scale 0.25
 DEMO_ROBOT_SEED = 7
 
 
-def _computable(folder: Path) -> bool:
-    """Whether the core computes a simulated bundle (small demo images can hide a plate)."""
+def _unfit(folder: Path) -> tuple[bool, str | None]:
+    """Whether a simulated bundle computes, and why it is no demo (None when it is one).
+
+    Small demo images (scale 0.25) with the renderer's sensor noise can hide a plate, or leave it
+    a few corners, for some seeds: the demo takes a seed whose result passes every check, so
+    the first sessions an operator opens show a clean calibration.
+    """
     from ..pipeline import run_pipeline
 
     try:
         lb = load_bundle(folder)
-        run_pipeline(lb.bundle, lb.images)
-    except ChaincalError:
-        return False
-    return True
+        result = run_pipeline(lb.bundle, lb.images)
+    except ChaincalError as e:
+        return False, f"cannot be computed ({e})"
+    bad = [c for c in result["checks"] if c["status"] != "pass"]
+    return True, (f"check {bad[0]['id']} {bad[0]['status']}s: {bad[0]['message']}" if bad else None)
+
+
+def _pick_bundle(root: Path, scene: str, first_seed: int, used: set, echo, sim: dict) -> tuple[int, Path]:
+    """The first of 8 seeds from ``first_seed`` whose bundle passes every check (see ``_unfit``);
+    failing that, the first one that computes, with its warnings."""
+    from ..simulate import simulate_scene
+
+    spare = None
+    for seed in range(first_seed, first_seed + 8):
+        if (scene, seed) in used:
+            continue
+        out = root / f"scene-{scene.lower()}-seed{seed}"
+        if not (out / "session.json").is_file():
+            echo(f"demo: simulating Scene {scene} (seed {seed}, scale {sim['scale']}) into {out}")
+            simulate_scene(scene, seed, out, **sim)
+        computes, why = _unfit(out)
+        if why is None:
+            if spare is not None:
+                shutil.rmtree(spare[1], ignore_errors=True)
+            return seed, out
+        echo(f"demo: Scene {scene} seed {seed} at scale {sim['scale']}: {why}; next seed")
+        if computes and spare is None:
+            spare = (seed, out)
+        else:
+            shutil.rmtree(out, ignore_errors=True)
+    if spare is None:
+        raise ChaincalError(f"demo: no seed from {first_seed} to {first_seed + 7} of Scene {scene} "
+                            f"computes at scale {sim['scale']}")
+    return spare
 
 
 def fill_demo(dbm: Database, scale: float = 0.25, captures: int = 3, shots: int = 10,
@@ -41,27 +76,14 @@ def fill_demo(dbm: Database, scale: float = 0.25, captures: int = 3, shots: int 
 
     Does nothing when the store already holds a session. Returns the new session ids.
     """
-    from ..simulate import simulate_scene
-
     with dbm.read() as db:
         if db.scalar(select(func.count()).select_from(m.CalibrationSession)):
             return []
     root = dbm.settings.ensure_data_dir() / "demo"
     ids, scenes, used = [], [], set()
     for scene, first_seed in DEMO_SCENES:
-        out = None
-        for seed in range(first_seed, first_seed + 8):
-            if (scene, seed) in used:
-                continue
-            out = root / f"scene-{scene.lower()}-seed{seed}"
-            if not (out / "session.json").is_file():
-                echo(f"demo: simulating Scene {scene} (seed {seed}, scale {scale}) into {out}")
-                simulate_scene(scene, seed, out, scale=scale, captures=captures, shots=shots,
-                               robot_seed=DEMO_ROBOT_SEED)
-            if _computable(out):
-                break
-            echo(f"demo: Scene {scene} seed {seed} cannot be computed at scale {scale}; next seed")
-            shutil.rmtree(out, ignore_errors=True)
+        seed, out = _pick_bundle(root, scene, first_seed, used, echo,
+                                 dict(scale=scale, captures=captures, shots=shots, robot_seed=DEMO_ROBOT_SEED))
         used.add((scene, seed))
         imported = import_bundle(dbm, load_bundle(out))
         scenes.append(scene)
