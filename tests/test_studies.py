@@ -173,11 +173,12 @@ def test_scene_b_is_worse_than_scene_a(data):
 
     Its rotation precision and the evaluation accuracy are printed, not asserted. With one robot
     capture they are set by the robot camera's single view of P_n, alike in both scenes
-    (planner: rotation sigma 0.03-0.05 deg in both), and the simulation has only sensor noise in
+    (predicted rotation sigma 0.04-0.07 deg in both), and the simulation has only sensor noise in
     its images, none of the other errors the paper names for its real Scene B (set-up stability,
-    target poses). Over 10 seeds (one capture, one image per link) Scene B's H_ccs_rcs is 1.34 mm
-    off against 1.01 mm for A and 0.042 against 0.052 deg (docs/decisions.md, "The renderer
-    integrates the print over each pixel"). With the point-sampling renderer that came before,
+    target poses). ``bench/adjust.py --scale 0.5 --seeds 10 --captures 1 --images-per-link 1``
+    printed Scene B's H_ccs_rcs 1.30 mm and 0.045 deg off truth on average against 0.95 mm and
+    0.050 deg for A (docs/decisions.md, "The renderer integrates the print over each pixel";
+    docs/benchmarks.md). With the point-sampling renderer that came before,
     Scene B was worse in all four, through aliasing on its two steeply seen intermediate plates."""
     study = data["study"]
     p = {r["group"]: r for r in study["precision_table"]}

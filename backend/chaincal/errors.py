@@ -56,7 +56,9 @@ class DetectionError(ChaincalError):
     specification) not fitting the image: the caller names the camera as the field.
     """
 
-    camera_fit = False
+    def __init__(self, message: str, *, camera_fit: bool = False, **kw):
+        super().__init__(message, **kw)
+        self.camera_fit = camera_fit
 
 
 class GeometryError(ChaincalError):

@@ -28,6 +28,7 @@ Units: mm, deg, px. Sigmas are those of H_ccs_rcs in CCS axes, order [rx, ry, rz
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -258,13 +259,12 @@ def scale_analysis(design: dict) -> dict:
     d = {**DEFAULT_DESIGN, **design}
     bundle, dets, _ = synthesize(d, noise=False)
     res = run_pipeline(bundle, dets.images, detections=dets, settings=PipelineSettings(adjust=False))
-    s = AdjustSettings(**{**_settings(d, fast=True, scales=True).to_dict(), "plate_scale_significance": False})
+    s = dataclasses.replace(_settings(d, fast=True, scales=True), plate_scale_significance=False)
     adj = adjust_result(bundle, res, s)
-    eff = 0.0
-    if not all(b["observable"] for b in adj["plate_scale"].values()):
-        a2 = adjust_result(bundle, res, AdjustSettings(**{**s.to_dict(), "plate_scale_ppm": s.plate_scale_prior_ppm}))
-        g = [g for g in a2["budget"]["groups"] if g["group"] == "systematic: plate print scale"]
-        eff = _norm3(g[0]["H_ccs_rcs"]["sigma"][3:]) if g else 0.0
+    # with the scales estimated, a plate held as not observable is in the budget with its prior
+    # sigma (PlateScale.held_sigma): its group is the effect of unmeasured prints
+    g = [g for g in adj["budget"]["groups"] if g["group"] == "systematic: plate print scale"]
+    eff = _norm3(g[0]["H_ccs_rcs"]["sigma"][3:]) if g else 0.0
     return {"plate_scale": adj["plate_scale"], "print_scale_effect_mm": eff,
             "sigma_translation_mm": _norm3(adj["sigmas"]["H_ccs_rcs"]["translation_mm"])}
 

@@ -273,13 +273,6 @@ def _rms(r: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(r**2, axis=1)))) if len(r) else float("nan")
 
 
-def _camera_fit(message: str) -> DetectionError:
-    """A DetectionError whose likely cause is the camera model (``camera_fit``)."""
-    e = DetectionError(message)
-    e.camera_fit = True
-    return e
-
-
 def estimate_pose(det: PlateDetection, camera: CameraModel, image: str = "image",
                   limits: PoseLimits | None = None) -> PlatePose:
     """Plate pose from its detected corners: IPPE (both solutions) then Levenberg-Marquardt.
@@ -326,11 +319,11 @@ def estimate_pose(det: PlateDetection, camera: CameraModel, image: str = "image"
         if dR > 0.05:  # refinement did not merge the two IPPE solutions: a genuine alternative
             alt_rms, H_alt = candidates[1][0], H2
     if H[2, 3] <= 0:
-        raise _camera_fit(f"{where}: the plate pose lies behind the camera; check the camera "
-                          "intrinsics (fx, fy, cx, cy in px) and the plate specification")
+        raise DetectionError(f"{where}: the plate pose lies behind the camera; check the camera "
+                             "intrinsics (fx, fy, cx, cy in px) and the plate specification", camera_fit=True)
     if rms > limits.max_rms_px:
-        raise _camera_fit(f"{where}: reprojection RMS {rms:.3f} px exceeds {limits.max_rms_px} px; "
-                          "check the camera intrinsics and the plate specification")
+        raise DetectionError(f"{where}: reprojection RMS {rms:.3f} px exceeds {limits.max_rms_px} px; "
+                             "check the camera intrinsics and the plate specification", camera_fit=True)
     if alt_rms < max(limits.ippe_ratio * rms, rms + limits.ippe_margin_px):
         raise DetectionError(
             f"{where}: pose is ambiguous (IPPE flip: the two solutions reproject with {rms:.3f} px "

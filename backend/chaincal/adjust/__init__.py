@@ -49,6 +49,7 @@ This package is pure (numpy, scipy, OpenCV).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 
 from ..bundle import Bundle
 from .lie import pose_error as _pose_error  # noqa: F401  (used by the planner)
@@ -96,7 +97,7 @@ def _resolve_plate_scale(s: AdjustSettings, bundle: Bundle) -> AdjustSettings:
     reason = s.plate_scale_reason
     if mode == "auto":
         mode, reason = ("estimate", AUTO_STEREO) if bundle.nest_stereo is not None else ("nominal", AUTO_CERTIFICATE)
-    return AdjustSettings(**{**s.to_dict(), "plate_scale": mode, "plate_scale_reason": reason})
+    return dataclasses.replace(s, plate_scale=mode, plate_scale_reason=reason)
 
 
 def adjust_result(bundle: Bundle, result: dict, settings: AdjustSettings | None = None) -> dict:

@@ -82,28 +82,35 @@ def scale_checks(block: dict, plates: dict[str, PlateSpec] | None = None, mode: 
                         "field": f"plate_scale.{p}", "value": 100 * off, "limit": 100 * WARN_RELATIVE,
                         "unit": "%"})
     if not out:
-        held = [p for p, b in block.items() if not b["observable"]]
-        msg = (f"the print scale of {', '.join(tested)} agrees with the nominal size" if tested
-               else "no plate's print scale was estimated")
-        if test and not test["significant"]:
-            ins = test["plates"]
-            msg = (f"the print scale{'s' if len(ins) > 1 else ''} of {', '.join(ins)} "
-                   f"agree{'' if len(ins) > 1 else 's'} with the nominal size (largest deviation "
-                   f"{test['max_z']:.1f} sigma, below {test['limit']:g}): held there, with the sigma in the budget")
-            held = [p for p in held if p not in ins]
-            if held:
-                msg += f"; {', '.join(held)} held (not observable)"
-        elif held and mode == "nominal" and reason:
-            msg += (f"; {', '.join(held)} held at the {'/'.join(sorted({block[p]['source'] for p in held}))} size "
-                    f"({reason})")
-        elif held and mode == "nominal":
-            could = [p for p in held if (block[p]["sigma_if_estimated"] or 1.0) <= hint]
-            msg += (f"; {', '.join(held)} held at the {'/'.join(sorted({block[p]['source'] for p in held}))} size "
-                    "(settings.plate_scale is nominal"
-                    + (f"; {', '.join(could)} would be observable with settings.plate_scale = estimate)" if could else ")"))
-        elif held:
-            msg += (f"; {', '.join(held)} held at the {'/'.join(sorted({block[p]['source'] for p in held}))} size "
-                    "(not observable: captures from robot positions farther apart would make it so)")
+        msg = _pass_message(block, tested, mode, hint, reason, test)
         out.append({"id": CHECK_ID, "status": "pass", "message": msg, "field": None,
                     "value": None, "limit": 100 * WARN_RELATIVE, "unit": "%"})
     return out
+
+
+def _pass_message(block: dict, tested: list[str], mode: str, hint: float, reason: str | None,
+                  test: dict | None) -> str:
+    """The passing check's message: which plates agree with their nominal size, which are held
+    and why."""
+    held = [p for p, b in block.items() if not b["observable"]]
+    if test and not test["significant"]:
+        ins = test["plates"]
+        msg = (f"the print scale{'s' if len(ins) > 1 else ''} of {', '.join(ins)} "
+               f"agree{'' if len(ins) > 1 else 's'} with the nominal size (largest deviation "
+               f"{test['max_z']:.1f} sigma, below {test['limit']:g}): held there, with the sigma in the budget")
+        held = [p for p in held if p not in ins]
+        return msg + (f"; {', '.join(held)} held (not observable)" if held else "")
+    msg = (f"the print scale of {', '.join(tested)} agrees with the nominal size" if tested
+           else "no plate's print scale was estimated")
+    if not held:
+        return msg
+    if mode == "nominal" and reason:
+        why = reason
+    elif mode == "nominal":
+        could = [p for p in held if (block[p]["sigma_if_estimated"] or 1.0) <= hint]
+        why = "settings.plate_scale is nominal" + (
+            f"; {', '.join(could)} would be observable with settings.plate_scale = estimate" if could else "")
+    else:
+        why = "not observable: captures from robot positions farther apart would make it so"
+    size = "/".join(sorted({block[p]["source"] for p in held}))
+    return msg + f"; {', '.join(held)} held at the {size} size ({why})"

@@ -171,6 +171,18 @@ def build_problem(obs: Observations, s: AdjustSettings) -> Problem:
                    obs.starts, obs.all_consider(s), obs.scales)
 
 
+def scale_sigmas(prob: Problem, x: np.ndarray, plates: list[str]) -> dict[str, float]:
+    """Posterior sigma of each estimated plate's print-scale factor (``plates``, in that order)
+    from the normal matrix of ``prob`` (with its priors) at ``x``."""
+    J = jacobian(prob, x)
+    Ninv = np.linalg.pinv(J.T @ J)
+    out = {}
+    for p in plates:
+        sl = prob.slices[f"scale:{p}"]
+        out[p] = math.sqrt(max(float(Ninv[sl, sl][0, 0]), 0.0))
+    return out
+
+
 def decide_scales(obs: Observations, s: AdjustSettings, prob: Problem | None = None,
                   x: np.ndarray | None = None) -> bool:
     """Which plates' print scales are estimated (observable); True when that changed.
@@ -190,12 +202,8 @@ def decide_scales(obs: Observations, s: AdjustSettings, prob: Problem | None = N
             sc.estimate = p in cand
         new = build_problem(obs, s)
         xn = transfer(prob, x, new) if prob is not None else np.zeros(new.n)
-        J = jacobian(new, xn)
-        Ninv = np.linalg.pinv(J.T @ J)
         worst, wp = -1.0, None
-        for p in sorted(cand):
-            sl = new.slices[f"scale:{p}"]
-            sig = math.sqrt(max(float(Ninv[sl, sl][0, 0]), 0.0))
+        for p, sig in scale_sigmas(new, xn, sorted(cand)).items():
             sc = obs.scales[p]
             sc.sigma_if_estimated = sig
             lim = min(s.plate_scale_observable_ppm * 1e-6, 0.5 * sc.prior_sigma if sc.prior_sigma > 0 else math.inf)
@@ -227,9 +235,7 @@ def scale_significance(obs: Observations, prob: Problem, x: np.ndarray) -> dict 
     names = [p for p, sc in obs.scales.items() if sc.estimate]
     if not names:
         return None
-    idx = np.concatenate([np.arange(prob.n)[prob.slices[f"scale:{p}"]] for p in names])
-    J = jacobian(prob, x)
-    sig = np.sqrt(np.maximum(np.diag(np.linalg.pinv(J.T @ J))[idx], 1e-30))
+    sig = np.maximum(np.array(list(scale_sigmas(prob, x, names).values())), 1e-15)
     z = np.array([prob.scale_factor(x, p) - obs.scales[p].prior for p in names]) / sig
     significant = bool(np.max(np.abs(z)) > SIGNIFICANCE_Z)
     if not significant:

@@ -8,12 +8,12 @@ the board made with :func:`targets.render_plate` at about twice the image's samp
 depth over a textured grey background, then blurred (sigma 0.6 px) and corrupted with Gaussian
 noise (sigma 8 grey levels).
 
-The noise is set so that the rendered corners scatter about a fitted pose about as much as the
-real reference photographs' corners do (0.09-0.13 px RMS per image at scale 0.5, against
-0.14-0.23 px for the photographs in tests/data; docs/decisions.md). With 2 grey levels
-and point sampling the corners were as far off (0.03-0.18 px), but by an aliasing pattern shared
-by neighbouring corners instead of noise, which no real sensor (it integrates over each pixel's
-area) shows.
+The noise is set so that the rendered corners scatter about a fitted pose nearly as much as the
+real reference photographs' corners do (0.09-0.12 px RMS per plate and image at scale 0.5,
+against 0.14-0.23 px for the photographs in tests/data; ``bench/corner_scatter.py``,
+docs/decisions.md). With 2 grey levels and point sampling the corners were off by 0.03-0.14 px,
+but by an aliasing pattern shared by neighbouring corners instead of noise, which no real sensor
+(it integrates over each pixel's area) shows.
 """
 
 from __future__ import annotations
