@@ -33,16 +33,12 @@ from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.pool import NullPool
 
-from ..errors import ChaincalError
-from .db import backend_name, display_url
+from .db import backend_name, display_url, sqlite_read_uri
+from .locks import MaintenanceError, ensure_writable, running_lock
 from .settings import Settings
 
 #: tables whose presence makes a database (or dump) a chaincal store
 CHAINCAL_TABLES = {"alembic_version", "images", "calibration_sessions"}
-
-
-class MaintenanceError(ChaincalError):
-    """A maintenance command that cannot proceed (the CLI prints it and exits 2)."""
 
 
 def _stamp() -> str:
@@ -70,18 +66,6 @@ def sqlite_path(settings: Settings) -> Path:
         raise MaintenanceError(f"this command works on the SQLite store only (database URL "
                                f"{display_url(settings.url)})")
     return Path(url.database)
-
-
-def sqlite_read_uri(path: Path) -> str:
-    """A read-only SQLite URI for ``path``.
-
-    ``mode=ro`` when the folder can be written (a WAL reader needs the ``-shm`` file, and the
-    server may be writing meanwhile); ``immutable=1`` when the folder is read-only (then nobody
-    can be writing it, and a WAL database cannot be opened otherwise).
-    """
-    if os.access(path.parent, os.W_OK):
-        return f"file:{path}?mode=ro"
-    return f"file:{path}?immutable=1"
 
 
 def _describe(settings: Settings) -> str:
@@ -169,8 +153,6 @@ def _sqlite_backup(settings: Settings, dest: Path) -> Path:
 
 
 def _sqlite_restore(settings: Settings, src: Path) -> tuple[Path, Path | None]:
-    from .maintenance import ensure_writable, running_lock
-
     if not src.is_file():
         raise MaintenanceError(f"{src}: no such backup file")
     try:

@@ -41,7 +41,8 @@ def cmd_serve(args) -> int:
     from .db import Database, migrate
     from .demo import fill_demo
 
-    from .maintenance import ensure_writable, refuse_open_network, running_lock
+    from .locks import ensure_writable, running_lock
+    from .maintenance import refuse_open_network
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     settings = _settings(args)
@@ -72,7 +73,7 @@ def cmd_worker(args) -> int:
     from .jobs import WorkerPool, recover_jobs
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    from .maintenance import ensure_writable, running_lock
+    from .locks import ensure_writable, running_lock
 
     settings = _settings(args)
     ensure_writable(settings)

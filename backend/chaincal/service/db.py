@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -81,8 +82,6 @@ class Database:
         self.is_sqlite = self.backend == "sqlite"
         if self.is_sqlite and read_only:
             import sqlite3
-
-            from .backup import sqlite_read_uri
 
             uri = sqlite_read_uri(Path(make_url(url).database))
             self.engine = create_engine("sqlite://", creator=lambda: sqlite3.connect(
@@ -193,3 +192,15 @@ def current_revision(settings: Settings) -> str | None:
             return MigrationContext.configure(c).get_current_revision()
     finally:
         engine.dispose()
+
+
+def sqlite_read_uri(path: Path) -> str:
+    """A read-only SQLite URI for ``path``.
+
+    ``mode=ro`` when the folder can be written (a WAL reader needs the ``-shm`` file, and the
+    server may be writing meanwhile); ``immutable=1`` when the folder is read-only (then nobody
+    can be writing it, and a WAL database cannot be opened otherwise).
+    """
+    if os.access(path.parent, os.W_OK):
+        return f"file:{path}?mode=ro"
+    return f"file:{path}?immutable=1"
