@@ -200,9 +200,41 @@ def _print_scale_arg(text: str | None, scene: str, seed: int, spread: float) -> 
     return out
 
 
+def _add_view(args) -> int:
+    """``chaincal simulate --into BUNDLE_DIR --add VIEW.json``: render one suggested view."""
+    from .simulate.addview import add_view
+
+    folder = Path(args.into)
+    if not (folder / "session.json").is_file() or not (folder / "truth.json").is_file():
+        raise CliError(f"{args.into}: not a simulated bundle folder (session.json and truth.json)",
+                       field="--into")
+    try:
+        view = json.loads(Path(args.add).read_text())
+    except (OSError, ValueError) as e:
+        raise CliError(f"{args.add}: cannot read the view as JSON ({e})", field="--add") from None
+    if isinstance(view, dict) and isinstance(view.get("candidates"), list) and view["candidates"]:
+        view = view["candidates"][0]  # a whole next-best answer: its top suggestion
+    if not isinstance(view, dict):
+        raise CliError("--add: give one candidate (kind chain_image with H_plate_camera, or capture "
+                       "with robot_pose) or a next-best answer", field="--add")
+    try:
+        entry = add_view(folder, view, seed=args.seed)
+    except ValueError as e:
+        raise CliError(str(e), field="--add") from None
+    print(f"added {entry['image']} to {args.into}")
+    return 0
+
+
 def cmd_simulate(args) -> int:
     from .simulate import simulate_scene
 
+    if args.into or args.add:
+        if not (args.into and args.add):
+            raise CliError("give both --into BUNDLE_DIR and --add VIEW.json", field="--add" if args.into else "--into")
+        return _add_view(args)
+    if args.scene is None or args.out is None:
+        raise CliError("give --scene A|B and --out DIR (or --into DIR --add VIEW.json)",
+                       field="--scene" if args.scene is None else "--out")
     if args.scene not in ("A", "B"):
         raise CliError(f"unknown scene {args.scene!r}; use A or B", field="--scene")
     if not (0.05 <= args.scale <= 1.0):
@@ -301,9 +333,14 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("simulate", help="render a simulated bundle of the paper's set-up")
-    p.add_argument("--scene", required=True, help="A (one intermediate plate) or B (two, longer)")
+    p.add_argument("--scene", help="A (one intermediate plate) or B (two, longer)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True)
+    p.add_argument("--out")
+    p.add_argument("--into", metavar="BUNDLE_DIR",
+                   help="with --add: render one more view into this simulated bundle folder")
+    p.add_argument("--add", metavar="VIEW.json",
+                   help="a next-best candidate (chain_image with H_plate_camera, or capture with "
+                        "robot_pose) or a whole next-best answer (its top one)")
     p.add_argument("--scale", type=float, default=1.0, help="image scale (1 = full resolution)")
     p.add_argument("--captures", type=int, default=1)
     p.add_argument("--shots", type=int, default=0)

@@ -51,19 +51,22 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 
+import numpy as np
+
 from ..bundle import Bundle
 from .lie import pose_error as _pose_error  # noqa: F401  (used by the planner)
-from .observations import observations
+from .model import Problem
+from .observations import Observations, observations
 from .report import report
 from .settings import AXES, AXIS_UNITS, AdjustSettings, tracker_sigma_mm
 from .solve import adjust_rounds
 
-__all__ = ["AdjustSettings", "adjust_result", "tracker_sigma_mm", "AXES", "AXIS_UNITS"]
+__all__ = ["AdjustSettings", "AdjustedProblem", "adjust_result", "adjusted_problem", "one_blas_thread", "tracker_sigma_mm", "AXES", "AXIS_UNITS"]
 
 _BLAS = None
 
 
-def _one_blas_thread():
+def one_blas_thread():
     """Context with BLAS limited to one thread (threadpoolctl; a no-op without it).
 
     The adjustment's matrices are small (n <= a few hundred): OpenBLAS's threads only wait for
@@ -122,11 +125,45 @@ def adjust_result(bundle: Bundle, result: dict, settings: AdjustSettings | None 
         (by name), ``residuals`` (per observation group), ``sequential`` (its H_ccs_rcs and the
         difference), ``variance_factor``, ``iterations``, ``settings``.
     """
+    with one_blas_thread():
+        a = adjusted_problem(bundle, result, settings)
+        return report(a.problem, a.x, a.lsq, result, a.observations.flags, a.settings, a.n_iter,
+                      dict(bundle.plates), a.observations.scale_test)
+
+
+@dataclasses.dataclass
+class AdjustedProblem:
+    """A solved joint adjustment before its report: what :func:`adjust_result` reports on.
+
+    Attributes
+    ----------
+    problem : the final :class:`.model.Problem` (outliers left out, corner sigmas estimated,
+        print scales decided).
+    x : (problem.n,) its solution (increments of the pose blocks from their start values).
+    observations : the :class:`.observations.Observations` it was built from (flags, scales).
+    settings : the resolved :class:`AdjustSettings`.
+    lsq : the final least-squares result; ``n_iter`` the residual evaluations in all.
+    """
+
+    problem: Problem
+    x: np.ndarray
+    observations: Observations
+    settings: AdjustSettings
+    lsq: object
+    n_iter: int
+
+
+def adjusted_problem(bundle: Bundle, result: dict, settings: AdjustSettings | None = None) -> AdjustedProblem:
+    """Solve the joint adjustment of ``result`` (sequential document) for ``bundle``; no report.
+
+    The problem, its solution and the resolved settings: the next-best-view guidance
+    (:mod:`chaincal.guidance`) adds synthetic rows to this problem's normal matrix. Call it
+    inside :func:`one_blas_thread` for speed, as :func:`adjust_result` does.
+    """
     s = settings or AdjustSettings()
     if s.jacobian not in ("analytic", "finite-difference"):
         raise ValueError(f"AdjustSettings.jacobian is {s.jacobian!r}; use 'analytic' or 'finite-difference'")
     s = _resolve_plate_scale(s, bundle)
-    with _one_blas_thread():
-        obs = observations(bundle, result, s)
-        prob, x, res, n_iter = adjust_rounds(obs, s)
-        return report(prob, x, res, result, obs.flags, s, n_iter, dict(bundle.plates), obs.scale_test)
+    obs = observations(bundle, result, s)
+    prob, x, res, n_iter = adjust_rounds(obs, s)
+    return AdjustedProblem(prob, x, obs, s, res, n_iter)

@@ -20,6 +20,13 @@ from .settings import AXES, AXIS_UNITS, AdjustSettings
 from .solve import jacobian
 
 
+def random_covariance(Ninv: np.ndarray, prob: Problem) -> np.ndarray:
+    """Covariance (6, 6) of ``H_ccs_rcs`` without systematic terms, reported units (deg, mm),
+    from the inverse normal matrix ``Ninv`` (n, n) of ``prob``."""
+    sx = prob.slices["X"]
+    return _D @ Ninv[sx, sx] @ _D
+
+
 def report(prob: Problem, x, res, result, flags, s: AdjustSettings, n_iter, plates=None,
            scale_test: dict | None = None) -> dict:
     """The ``adjusted`` block (see :func:`chaincal.adjust.adjust_result`) of the solution ``x``;
@@ -31,7 +38,7 @@ def report(prob: Problem, x, res, result, flags, s: AdjustSettings, n_iter, plat
     sx = prob.slices["X"]
     A = Ninv[sx, :]  # (6, n)
     X = prob.block_pose(x, "X")
-    C_rand = _D @ Ninv[sx, sx] @ _D
+    C_rand = random_covariance(Ninv, prob)
     G = inverse_jacobian(X)
     budget, C_sys, sens_out = _budget(prob, x, J, A)
     C_tot = C_rand + C_sys
@@ -115,23 +122,50 @@ def _budget(prob: Problem, x, J: np.ndarray, A: np.ndarray):
         C = _D @ (B.T @ B) @ _D
         budget.append((name, "random", C))
     # systematic (consider) terms
-    C_sys = np.zeros((6, 6))
     sens_out = {}
-    if prob.consider:
-        by_group: dict[str, np.ndarray] = {}
-        for i, (cname, grp, sig) in enumerate(prob.consider):
-            e = np.zeros(len(prob.consider))
-            h = max(sig, 1e-9) * 1e-3
-            e[i] = h
-            dr = (prob.residuals(x, e) - prob.residuals(x, -e)) / (2 * h)
-            S = -_D @ (A @ (J.T @ dr))  # (6,) reported units per internal unit
-            C = np.outer(S, S) * sig**2
-            by_group[grp] = by_group.get(grp, 0) + C
-            sens_out[cname] = {"sigma": float(sig), "effect_of_1_sigma": (S * sig).tolist()}
-        for grp, C in by_group.items():
-            budget.append((grp, "systematic", C))
-            C_sys += C
+    groups, C_sys = consider_covariance(prob.consider, A, J.T @ consider_jacobian(prob, x))
+    for cname, grp, sig, S in groups:
+        sens_out[cname] = {"sigma": float(sig), "effect_of_1_sigma": (S * sig).tolist()}
+    by_group: dict[str, np.ndarray] = {}
+    for cname, grp, sig, S in groups:
+        by_group[grp] = by_group.get(grp, 0) + np.outer(S, S) * sig**2
+    for grp, C in by_group.items():
+        budget.append((grp, "systematic", C))
     return budget, C_sys, sens_out
+
+
+def consider_jacobian(prob: Problem, x: np.ndarray) -> np.ndarray:
+    """Derivative (m, k) of the whitened residuals of ``prob`` at ``x`` with respect to its k
+    consider parameters (``prob.consider``, internal units), by central differences."""
+    out = np.zeros((prob.m, len(prob.consider)))
+    for i, (_, _, sig) in enumerate(prob.consider):
+        e = np.zeros(len(prob.consider))
+        h = max(sig, 1e-9) * 1e-3
+        e[i] = h
+        out[:, i] = (prob.residuals(x, e) - prob.residuals(x, -e)) / (2 * h)
+    return out
+
+
+def consider_covariance(consider: list[tuple[str, str, float]], A: np.ndarray, JtD: np.ndarray):
+    """The consider parameters' effect on ``H_ccs_rcs``: ``dx/dc = -N^-1 J^T dr/dc``.
+
+    Parameters
+    ----------
+    consider : ``(name, group, sigma)`` per consider parameter (``Problem.consider``).
+    A : (6, n) the rows of ``N^-1`` of ``H_ccs_rcs`` (internal units).
+    JtD : (n, k) ``J^T dr/dc`` (:func:`consider_jacobian`).
+
+    Returns
+    -------
+    (list of ``(name, group, sigma, S)`` with ``S`` (6,) the effect per internal unit in reported
+    units (deg, mm), the systematic covariance ``sum S S^T sigma^2`` (6, 6) in reported units)
+    """
+    out, C = [], np.zeros((6, 6))
+    for i, (cname, grp, sig) in enumerate(consider):
+        S = -_D @ (A @ JtD[:, i])
+        out.append((cname, grp, sig, S))
+        C += np.outer(S, S) * sig**2
+    return out, C
 
 
 def _residuals(prob: Problem, x, flags: list[dict]):

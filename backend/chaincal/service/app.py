@@ -227,9 +227,9 @@ def create_app(settings: Settings | None = None, *, workers: int | None = None,
     for r in (bundles.router, sessions.router, images.router, jobs.router, results.router,
               catalog.router):
         app.include_router(r, prefix="/api")
-    from .routers import downloads, planner, studies, viewer  # issues 5, 6: results, planner
+    from .routers import downloads, guidance, planner, studies, viewer  # results, planner, guidance
 
-    for r in (downloads.router, studies.router, viewer.router, planner.router):
+    for r in (downloads.router, studies.router, viewer.router, planner.router, guidance.router):
         app.include_router(r, prefix="/api")
 
     from .routers import users  # accounts, tokens, login, audit trail

@@ -63,6 +63,12 @@ def _chain(d: dict) -> str:
     return what
 
 
+def _target(whose: str, d: dict) -> str:
+    b = _body(d)
+    return (f"guidance target of the {whose} set to {b.get('translation_mm')} mm / "
+            f"{b.get('rotation_deg')}°")
+
+
 def _camera(d: dict) -> str:
     return f"camera {(d.get('params') or {}).get('key', '')} set".replace("  ", " ")
 
@@ -92,6 +98,10 @@ WORDS: dict[tuple[str, str], Callable[[dict], str]] = {
     ("POST", S + "/finalise"): _finalise,
     ("POST", S + "/revisions"): lambda d: f"revision created (session {(d.get('answer') or {}).get('id', '?')})",
     ("POST", "/api/bundles"): lambda d: "bundle imported",
+    ("PUT", S + "/target"): lambda d: _target("session", d),
+    ("DELETE", S + "/target"): lambda d: "guidance target of the session cleared",
+    ("PUT", "/api/robots/{robot_id}/target"): lambda d: _target("robot", d),
+    ("DELETE", "/api/robots/{robot_id}/target"): lambda d: "guidance target of the robot cleared",
 }
 
 

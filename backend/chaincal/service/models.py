@@ -93,6 +93,9 @@ class Robot(Base):
     name: Mapped[str | None] = mapped_column(String(200), nullable=True)
     reflector_rcs: Mapped[list[Any]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+    # precision target of the next-best-view guidance for this robot's sessions (None: default)
+    target_translation_mm: Mapped[float | None] = mapped_column(Float, nullable=True)
+    target_rotation_deg: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 # ------------------------------------------------------------------------------------------
@@ -246,6 +249,9 @@ class CalibrationSession(Base):
     revision: Mapped[int] = mapped_column(Integer, default=1)
     parent_id: Mapped[int | None] = mapped_column(ForeignKey("calibration_sessions.id"), nullable=True)
     imported_session_json: Mapped[str | None] = deferred(mapped_column(Text, nullable=True))
+    # precision target of the next-best-view guidance (None: the robot's, else the default)
+    target_translation_mm: Mapped[float | None] = mapped_column(Float, nullable=True)
+    target_rotation_deg: Mapped[float | None] = mapped_column(Float, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow, onupdate=utcnow)
 

@@ -81,3 +81,28 @@ def _plate_ok(cam: CameraModel, H_w_cam: np.ndarray, plate: ScenePlate, plates: 
     if not _in_image(cam, transform_points(inv_H(H_w_cam), pts)):
         return False
     return not _occluded(H_w_cam, pts, plate.name, plates)
+
+
+MIN_SQUARE_PX = 20.0  # smallest projected square edge [px] the rendered plates are decoded whole at (15-16 px lost most corners)
+
+
+def min_square_px(cam: CameraModel, H_cam_w: np.ndarray, plate: ScenePlate) -> float:
+    """Shortest projected edge [px] between neighbouring chessboard corners of ``plate`` seen by
+    ``cam`` at ``H_cam_w`` (4, 4, scene frame -> camera frame): the size its markers are read at."""
+    nx, ny = plate.spec.squares
+    c = plate.spec.corners_mm()  # (nx - 1) * (ny - 1) inner corners, row by row
+    uv = cam.project(transform_points(H_cam_w @ plate.H_w_p, c)).reshape(ny - 1, nx - 1, 2)
+    dx = np.linalg.norm(np.diff(uv, axis=1), axis=2)
+    dy = np.linalg.norm(np.diff(uv, axis=0), axis=2)
+    return float(min(dx.min(initial=np.inf), dy.min(initial=np.inf)))
+
+
+def plate_detectable(cam: CameraModel, H_w_cam: np.ndarray, plate: ScenePlate, plates: list[ScenePlate],
+                     angle_range=(18.0, 65.0), min_px: float = MIN_SQUARE_PX) -> bool:
+    """True when the simulator's rules see the whole ``plate`` from the camera at ``H_w_cam``
+    (4, 4, camera -> scene frame): viewed within ``angle_range`` [deg] of its normal, every corner
+    and its outline inside the image, not hidden by another of ``plates``, and its squares at
+    least ``min_px`` pixels (smaller markers are not decoded reliably)."""
+    if not _plate_ok(cam, H_w_cam, plate, plates, angle_range):
+        return False
+    return min_square_px(cam, inv_H(H_w_cam), plate) >= min_px

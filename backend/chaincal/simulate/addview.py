@@ -1,0 +1,146 @@
+"""Render one more observation into an existing simulated bundle: a chain image or a robot capture.
+
+The observation is given as the next-best-view guidance (:mod:`chaincal.guidance`) suggests it:
+
+* a chain image: ``{"kind": "chain_image", "plate": "P1", "plates": ["P1", "P2"], "camera":
+  "aux", "H_plate_camera": 4x4}``, the camera pose in the frame of ``plate`` (mm). The operator
+  places the camera relative to the real plate, so the image is rendered from the *true* plate
+  pose composed with ``H_plate_camera``;
+* a robot capture: ``{"kind": "capture", "robot_pose": {"reflector_tcs": [x, y, z], "yaw_deg":
+  a}}`` in the tracker frame (the robot is driven until its reflector reads there). The true
+  robot pose follows from the true lever arm; the bundle gets the tracker and heading readings
+  with the simulator's noise.
+
+The scene is rebuilt from ``truth.json`` (plate poses in TCS, printed sizes, cameras, robot
+mount). Frames and units as in :mod:`chaincal.simulate`; W is the TCS here.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..bundle import CameraSpec
+from ..geometry import Rz_deg, inv_H, make_H, transform_points
+from ..targets import PlateSpec
+from .cameras import YAW_SIGMA_DEG, tracker_sigma_mm
+from .render import ScenePlate, render_view
+from .visibility import plate_detectable
+
+REF_MARGIN_MM, PLATE_MARGIN_MM = 32.0, 20.0  # the white borders of the scenes' plates (layout)
+
+
+def truth_plates(truth: dict) -> list[ScenePlate]:
+    """The scene's plates in the TCS (true poses, printed at their true scale)."""
+    nominal = truth["plates_nominal"]
+    out = []
+    for k, (name, H) in enumerate(truth["H_tcs_p"].items()):
+        spec = PlateSpec(**nominal[name])
+        nests = np.zeros((0, 2))
+        if k == 0 and truth.get("nest_surface_p0"):
+            nests = np.array([v[:2] for v in truth["nest_surface_p0"].values()], float)
+        out.append(ScenePlate(name, spec, np.array(H, float), REF_MARGIN_MM if k == 0 else PLATE_MARGIN_MM,
+                              nests, 0.95, float(truth.get("plate_scale", {}).get(name, 1.0))))
+    return out
+
+
+def _next_name(folder: Path, sub: str) -> str:
+    k = 1
+    while (folder / sub / f"{k:02d}.png").exists():
+        k += 1
+    return f"{sub}/{k:02d}.png"
+
+
+def add_view(bundle_dir: Path, view: dict, seed: int = 0, noise: bool = True) -> dict:
+    """Render ``view`` (a chain image or a capture, module docstring) into the bundle folder.
+
+    Parameters
+    ----------
+    bundle_dir : a folder written by :func:`chaincal.simulate.simulate_scene` (``session.json``
+        and ``truth.json``); both are updated, the image is written beside the others.
+    view : the observation (a next-best-view candidate).
+    seed : seed of the image noise and the readings' noise.
+    noise : add image and reading noise.
+
+    Returns
+    -------
+    dict: the bundle entry added (``chain[]`` or ``captures[]``).
+
+    Raises
+    ------
+    ValueError naming the field when the view is malformed or its plates would not be seen whole
+    and decodable (the simulator's rules).
+    """
+    folder = Path(bundle_dir)
+    session = json.loads((folder / "session.json").read_text())
+    truth = json.loads((folder / "truth.json").read_text())
+    plates = truth_plates(truth)
+    by_name = {p.name: p for p in plates}
+    rng = np.random.default_rng([int(seed), 2025])
+    kind = view.get("kind")
+    if kind == "chain_image":
+        plate = view.get("plate")
+        if plate not in by_name:
+            raise ValueError(f"view.plate {plate!r}: the bundle has plates {', '.join(by_name)}")
+        names = view.get("plates") or []
+        if len(names) != 2 or any(n not in by_name for n in names):
+            raise ValueError("view.plates: give the two plates of the link, e.g. ['P1', 'P2']")
+        cam_name = view.get("camera") or "aux"
+        H_pc = np.array(view.get("H_plate_camera"), float)
+        if H_pc.shape != (4, 4):
+            raise ValueError("view.H_plate_camera: a 4x4 camera pose in the plate's frame [mm]")
+        H_w_cam = by_name[plate].H_w_p @ H_pc
+        sub, targets, ranges = "chain", names, (18.0, 65.0)
+    elif kind == "capture":
+        rp = view.get("robot_pose") or {}
+        try:
+            refl = np.array(rp["reflector_tcs"], float).reshape(3)
+            yaw = float(rp["yaw_deg"])
+        except (KeyError, TypeError, ValueError):
+            raise ValueError("view.robot_pose: give reflector_tcs [x, y, z] mm and yaw_deg") from None
+        R = Rz_deg(yaw)
+        refl_rcs = np.array(truth["reflector_rcs"], float)
+        H_tcs_rcs = make_H(R, refl - R @ refl_rcs)
+        cam_name = "robot"
+        H_w_cam = H_tcs_rcs @ np.array(truth["H_rcs_ccs"], float)
+        sub, targets, ranges = "robot", [plates[-1].name], (15.0, 60.0)
+    else:
+        raise ValueError(f"view.kind {kind!r}: use 'chain_image' or 'capture'")
+    cam = CameraSpec(**session["cameras"][cam_name]).model_obj()
+    for n in targets:
+        if not plate_detectable(cam, H_w_cam, by_name[n], plates, ranges):
+            raise ValueError(f"plate {n} would not be seen whole and decodable from this view")
+    img = render_view(cam, inv_H(H_w_cam), plates, rng, noise)
+    rel = _next_name(folder, sub)
+    (folder / sub).mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(folder / rel), img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if kind == "chain_image":
+        entry = {"image": rel, "camera": cam_name, "plates": list(names)}
+        session["chain"].append(entry)
+        truth.setdefault("chain", []).append({"image": rel, "plates": list(names), "H_tcs_acs": H_w_cam.tolist()})
+    else:
+        p = transform_points(H_tcs_rcs, refl_rcs)[0]
+        read = p + (rng.normal(0.0, tracker_sigma_mm(float(np.linalg.norm(p))), 3) if noise else 0.0)
+        y = yaw + (rng.normal(0.0, YAW_SIGMA_DEG) if noise else 0.0)
+        pose = {"reflector_tcs": read.tolist()}
+        if any("imu_yaw_deg" in c["robot_pose"] for c in session["captures"]):
+            pose["imu_yaw_deg"] = _wrap(y - float(truth.get("heading_offset_deg", 0.0)))
+        else:
+            pose["yaw_deg"] = _wrap(y)
+        entry = {"image": rel, "camera": cam_name, "plate": plates[-1].name, "robot_pose": pose}
+        session["captures"].append(entry)
+        truth.setdefault("captures", []).append({"image": rel, "H_tcs_rcs": H_tcs_rcs.tolist(), "yaw_deg": yaw,
+                                                 "reflector_tcs": p.tolist()})
+    (folder / "session.json").write_text(json.dumps(session, indent=2))
+    (folder / "truth.json").write_text(json.dumps(truth, indent=2))
+    return entry
+
+
+def _wrap(a: float) -> float:
+    return float((a + 180.0) % 360.0 - 180.0)
+
+
+__all__ = ["add_view", "truth_plates"]
