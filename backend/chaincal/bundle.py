@@ -20,7 +20,7 @@ import numpy as np
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
                       model_validator)
 
-from .errors import BundleError, ImageError
+from .errors import BundleError, ImageError, UnreadableImage
 from .targets import PlateSpec
 
 FORMAT = "chaincal-bundle/1"
@@ -345,7 +345,7 @@ def decode_image(data: bytes, name: str) -> np.ndarray:
         raise ImageError("file is empty", file=name)
     arr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if arr is None or arr.size == 0:
-        raise ImageError("not a readable PNG, JPEG, TIFF or BMP image (corrupt or truncated?)", file=name)
+        raise UnreadableImage("not a readable PNG, JPEG, TIFF or BMP image (corrupt or truncated?)", file=name)
     return arr
 
 

@@ -49,6 +49,10 @@ class ImageError(ChaincalError):
     """An image is missing, unreadable, or of an unsupported format."""
 
 
+class UnreadableImage(ImageError):
+    """The bytes are not an image the decoder reads (a wrong file type, or corrupt/truncated)."""
+
+
 class DetectionError(ChaincalError):
     """A plate was not found, or its pose is not trustworthy (too few corners, ambiguous, ...).
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..errors import BundleError, ChaincalError, ImageError
+from ..errors import BundleError, ChaincalError, ImageError, UnreadableImage
 
 
 class ServiceError(Exception):
@@ -75,7 +75,7 @@ class Invalid(ServiceError):
 
 def from_core(err: ChaincalError) -> ServiceError:
     """Map an error of the calibration core onto a service refusal."""
-    if isinstance(err, ImageError) and "not a readable" in err.message:
+    if isinstance(err, UnreadableImage):
         return UnsupportedMedia(err.message, field="file", file=err.file)
     field = err.field
     if field is None and isinstance(err, (BundleError, ImageError)) and err.file:
