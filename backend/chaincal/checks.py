@@ -1,4 +1,4 @@
-"""Named plausibility checks of a result (issue 10): what a person gets wrong on a shop floor.
+"""Named plausibility checks of a result (docs/formats.md, checks): what a person gets wrong on a shop floor.
 
 Pure core: no web or database code. Every check is a :class:`Check` with an ``id`` (e.g.
 ``robot.lever_arm``), a ``status`` (``pass``, ``warn`` or ``fail``), a ``message`` saying what is

@@ -133,7 +133,7 @@ def _frame_name(value: str, field: str) -> str:
 
 
 def solution_info(result: Mapping[str, Any]) -> dict:
-    """Which solution a result's top-level transform is (result-format contract of issue 10).
+    """Which solution a result's top-level transform is (the result-format contract of docs/formats.md).
 
     Returns ``{"solution": "adjusted" | "sequential", "solution_reason": str | None,
     "solution_sigma": {"translation_mm": [3], "rotation_deg": [3]} | None}``; results written

@@ -1,6 +1,6 @@
 """The result's solution and checks: adjusted or sequential, evaluation, named checks, no NaN.
 
-Pure core (issue 10, result-format contract in docs/formats.md). :func:`finish_result` completes
+Pure core (the result-format contract is in docs/formats.md). :func:`finish_result` completes
 the document that :func:`chaincal.pipeline.run_pipeline` assembled from the paper's sequential
 chain: it adds the joint adjustment, chooses the solution the top-level ``H_ccs_rcs`` carries
 (``solution``, ``solution_reason``, ``solution_sigma``; the other one in ``sequential`` or

@@ -157,7 +157,7 @@ def create_app(settings: Settings | None = None, *, workers: int | None = None,
             yield
         finally:
             viewers = getattr(app.state, "viewers", None)
-            if viewers is not None:  # 3D views (issue 5)
+            if viewers is not None:  # the viser 3D views
                 viewers.close()
             pool.shutdown()
             dbm.dispose()

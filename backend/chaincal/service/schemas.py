@@ -548,7 +548,7 @@ class Health(Out):
 
 
 # ------------------------------------------------------------------------------------------
-# Downloads, imports and studies (issue 5; docs/results.md)
+# Downloads, imports and studies (docs/results.md)
 # ------------------------------------------------------------------------------------------
 class DownloadItem(Out):
     kind: str = Field(description="Path segment(s) after .../downloads/")

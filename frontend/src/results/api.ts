@@ -78,7 +78,7 @@ export interface Adjusted {
   n_unknowns?: number;
   converged?: boolean;
   covariance?: { H_ccs_rcs?: { order?: string[]; units?: string[]; frame?: string; matrix?: number[][] }; includes_systematic?: boolean };
-  /** Print scale per plate (results before issue 15: absent). */
+  /** Print scale per plate (absent in results of versions that did not estimate it). */
   plate_scale?: Record<string, PlateScale>;
   /** The adjustment's own checks (`plates.print_scale`); the result's `checks` include them. */
   checks?: Check[];
@@ -96,7 +96,7 @@ export interface AuditEvent {
   session_id: number | null;
   detail: Record<string, unknown> | null;
   source: string;
-  /** In words: "capture 2 added", "job 5 failed: <message>" (services before issue 11: absent). */
+  /** In words: "capture 2 added", "job 5 failed: <message>" (absent from older services' audit rows). */
   what?: string;
   /** The user's or token's name, or "chaincal worker". */
   who?: string;

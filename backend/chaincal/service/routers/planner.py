@@ -1,4 +1,4 @@
-"""Chain-design planner over HTTP: ``POST /api/plan`` (issue 6).
+"""Chain-design planner over HTTP: ``POST /api/plan`` (docs/adjustment.md, planner).
 
 The body is a design of :func:`chaincal.planner.plan` (see docs/adjustment.md, "Planner"): a base
 design and up to four ``candidates`` (overrides of the base) compared side by side. The answer

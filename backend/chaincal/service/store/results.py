@@ -18,7 +18,7 @@ from .common import load_session
 
 
 # ------------------------------------------------------------------------------------------
-# Results with their inputs (downloads, reports, 3D view, studies; issue 5)
+# Results with their inputs (downloads, reports, 3D view, studies)
 # ------------------------------------------------------------------------------------------
 class ResultContext:
     """A stored result with the session snapshot it was computed from.
