@@ -598,6 +598,24 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/robots/{robot_id}/target": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        /** Set the robot's precision target (for its sessions without their own) */
+        put: operations["put_robot_target_api_robots__robot_id__target_put"];
+        post?: never;
+        /** Clear the robot's target (the default applies) */
+        delete: operations["delete_robot_target_api_robots__robot_id__target_delete"];
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/sessions": {
         parameters: {
             query?: never;
@@ -959,6 +977,23 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/sessions/{session_id}/next-best": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /** The next chain image or robot capture that cuts the uncertainty most, ranked, and whether the precision target is reached */
+        get: operations["get_next_best_api_sessions__session_id__next_best_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/sessions/{session_id}/result": {
         parameters: {
             query?: never;
@@ -1022,6 +1057,24 @@ export interface paths {
         /** Queue a pipeline run of the session (409 listing what is missing); while a run of the session is queued or running, answers with that job (created: false) */
         post: operations["run_session_api_sessions__session_id__run_post"];
         delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sessions/{session_id}/target": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        /** Set the session's precision target of the guidance */
+        put: operations["put_session_target_api_sessions__session_id__target_put"];
+        post?: never;
+        /** Clear the session's target (the robot's or the default applies) */
+        delete: operations["delete_session_target_api_sessions__session_id__target_delete"];
         options?: never;
         head?: never;
         patch?: never;
@@ -1586,6 +1639,65 @@ export interface components {
              */
             width: number;
         };
+        /** CandidateOut */
+        CandidateOut: {
+            /** Camera */
+            camera?: string | null;
+            /**
+             * Gain
+             * @description fraction of the score (sum of squared sigma/target ratios) removed
+             */
+            gain: number;
+            /**
+             * H Plate Camera
+             * @description chain images: the suggested camera pose in the frame of `plate` (4x4, mm)
+             */
+            H_plate_camera?: number[][] | null;
+            /** Instruction */
+            instruction: string;
+            /**
+             * Kind
+             * @enum {string}
+             */
+            kind: "chain_image" | "capture" | "nest_stereo" | "shot";
+            /**
+             * Link
+             * @description chain images: the two plates, e.g. P1-P2
+             */
+            link?: string | null;
+            /** Look At Tcs */
+            look_at_tcs: number[];
+            /**
+             * Offset
+             * @description captures: from the first capture
+             */
+            offset?: {
+                [key: string]: number;
+            } | null;
+            /** Plate */
+            plate?: string | null;
+            /** Plates */
+            plates?: string[] | null;
+            /**
+             * Position Tcs
+             * @description camera centre of the suggestion [mm, TCS]
+             */
+            position_tcs: number[];
+            predicted_sigma: components["schemas"]["Sigma"];
+            /**
+             * Rank
+             * @description 1 = best of all offered candidates
+             */
+            rank: number;
+            robot_pose?: components["schemas"]["RobotPoseOut"] | null;
+            /** Score */
+            score: number;
+            /**
+             * View
+             * @description chain images: left, right, above or nearer
+             */
+            view?: string | null;
+        };
         /** CaptureIn */
         CaptureIn: {
             /** Camera */
@@ -2085,6 +2197,37 @@ export interface components {
             images: components["schemas"]["StereoImageOut"][];
             /** Reflector Offset Mm */
             reflector_offset_mm: number;
+        };
+        /** NextBestOut */
+        NextBestOut: {
+            /**
+             * Candidates
+             * @description best first, then the best of each kind
+             */
+            candidates: components["schemas"]["CandidateOut"][];
+            current: components["schemas"]["Sigma"];
+            lowest: components["schemas"]["CandidateOut"] | null;
+            /** N Offered */
+            n_offered: number;
+            /**
+             * Pending
+             * @description observations stored after that result (run again)
+             */
+            pending: {
+                [key: string]: number;
+            };
+            /** Result Id */
+            result_id: number;
+            /** Session Id */
+            session_id: number;
+            target: components["schemas"]["TargetOut"];
+            /**
+             * Top View
+             * @description plates, chain cameras and captures in the TCS plan view
+             */
+            top_view: {
+                [key: string]: unknown;
+            };
         };
         /** ObjectOut */
         ObjectOut: {
@@ -2663,6 +2806,19 @@ export interface components {
              */
             reflector_rcs: number[];
         };
+        /** RobotPoseOut */
+        RobotPoseOut: {
+            /**
+             * Reflector Tcs
+             * @description Reflector reading to drive the robot to [mm, TCS]
+             */
+            reflector_tcs: number[];
+            /**
+             * Yaw Deg
+             * @description Heading in the tracker frame [deg]
+             */
+            yaw_deg: number;
+        };
         /** RobotRef */
         RobotRef: {
             /** Id */
@@ -2854,6 +3010,35 @@ export interface components {
             point_px?: number[] | null;
             robot_pose?: components["schemas"]["PoseIn"] | null;
         };
+        /** Sigma */
+        Sigma: {
+            /**
+             * Per Axis
+             * @description translation_mm, rotation_deg per CCS axis
+             */
+            per_axis: {
+                [key: string]: number[];
+            };
+            /**
+             * Plate Scale
+             * @description sigma of each estimated print-scale factor
+             */
+            plate_scale: {
+                [key: string]: number;
+            };
+            /** Reached */
+            reached: boolean;
+            /**
+             * Rotation Deg
+             * @description [deg]
+             */
+            rotation_deg: number;
+            /**
+             * Translation Mm
+             * @description root sum of squares of the per-axis sigmas [mm]
+             */
+            translation_mm: number;
+        };
         /** StereoImageIn */
         StereoImageIn: {
             /** Camera */
@@ -2953,6 +3138,35 @@ export interface components {
             id: number;
             /** Name */
             name: string;
+        };
+        /**
+         * TargetIn
+         * @description Precision target: root sums of squares of the per-axis sigmas of H_ccs_rcs.
+         */
+        TargetIn: {
+            /**
+             * Rotation Deg
+             * @description Target sigma of the rotation [deg]
+             */
+            rotation_deg: number;
+            /**
+             * Translation Mm
+             * @description Target sigma of the translation [mm]
+             */
+            translation_mm: number;
+        };
+        /** TargetOut */
+        TargetOut: {
+            /** Rotation Deg */
+            rotation_deg: number;
+            /**
+             * Source
+             * @description Whose target applies: the session's, else its robot's, else the default (1.0 mm, 0.05 deg)
+             * @enum {string}
+             */
+            source: "session" | "robot" | "default";
+            /** Translation Mm */
+            translation_mm: number;
         };
         /** TokenIn */
         TokenIn: {
@@ -6047,6 +6261,180 @@ export interface operations {
             };
         };
     };
+    put_robot_target_api_robots__robot_id__target_put: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                robot_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["TargetIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["TargetOut"];
+                };
+            };
+            /** @description Malformed request body */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": unknown;
+                };
+            };
+            /** @description No valid credentials (log in, or send a bearer token) */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Role not allowed, CSRF token missing or wrong, or a cross-site request */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Request body over the limit */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"] | components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description The store cannot be written (disk full, read-only) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    delete_robot_target_api_robots__robot_id__target_delete: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                robot_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["TargetOut"];
+                };
+            };
+            /** @description No valid credentials (log in, or send a bearer token) */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Role not allowed, CSRF token missing or wrong, or a cross-site request */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"] | components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description The store cannot be written (disk full, read-only) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
     list_sessions_api_sessions_get: {
         parameters: {
             query?: {
@@ -8231,6 +8619,84 @@ export interface operations {
             };
         };
     };
+    get_next_best_api_sessions__session_id__next_best_get: {
+        parameters: {
+            query?: {
+                limit?: number;
+            };
+            header?: never;
+            path: {
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NextBestOut"];
+                };
+            };
+            /** @description No valid credentials (log in, or send a bearer token) */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Role not allowed, CSRF token missing or wrong, or a cross-site request */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"] | components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description The store cannot be written (disk full, read-only) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
     latest_result_api_sessions__session_id__result_get: {
         parameters: {
             query?: never;
@@ -8534,6 +9000,180 @@ export interface operations {
                 };
             };
             /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"] | components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description The store cannot be written (disk full, read-only) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    put_session_target_api_sessions__session_id__target_put: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["TargetIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["TargetOut"];
+                };
+            };
+            /** @description Malformed request body */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": unknown;
+                };
+            };
+            /** @description No valid credentials (log in, or send a bearer token) */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Role not allowed, CSRF token missing or wrong, or a cross-site request */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Request body over the limit */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"] | components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description The store cannot be written (disk full, read-only) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    delete_session_target_api_sessions__session_id__target_delete: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["TargetOut"];
+                };
+            };
+            /** @description No valid credentials (log in, or send a bearer token) */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Role not allowed, CSRF token missing or wrong, or a cross-site request */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
             422: {
                 headers: {
                     [name: string]: unknown;

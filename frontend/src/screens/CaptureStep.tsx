@@ -19,6 +19,7 @@ import { observedPlate, robotCameraKey, type CaptureDraft } from '../state/wizar
 import { IMAGE_ACCEPT } from './ChainStep';
 import type { Mat4 } from '../lib/pose';
 import { useAction } from '../components/useAction';
+import { NextBestView } from '../components/NextBestView';
 
 export function poseIn(p: ReturnType<typeof robotPose>) {
   if ('H_tcs_rcs' in p) {
@@ -47,6 +48,7 @@ export function CaptureStep() {
         </button>
       )}
       <HeadingCard />
+      <NextBestView prefer="capture" />
       <Card title="Calibrate" testid="calibrate-card">
         <MissingList items={pending} testid="capture-missing" />
         {incomplete.length > 0 && pending.length === 0 && (

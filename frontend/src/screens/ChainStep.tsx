@@ -7,6 +7,7 @@ import { api } from '../api/service';
 import { ChainGraph, type LinkStatus } from '../components/charts';
 import { DetectionPreview, PlateLegend } from '../components/images';
 import { Card, FileButton, Msg } from '../components/ui';
+import { NextBestView } from '../components/NextBestView';
 import { useWizard } from '../state/context';
 import { judgeDetections } from '../state/hydrate';
 import { auxCameraKey, robotCameraKey, type LinkDraft } from '../state/wizard';
@@ -105,6 +106,7 @@ export function ChainStep() {
           </label>
         )}
       </Card>
+      <NextBestView prefer="chain_image" />
       {state.chain.links.map((l, i) => (
         <Card
           key={`${l.plates[0]}-${l.plates[1]}`}

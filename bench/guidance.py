@@ -1,0 +1,143 @@
+"""Benchmark (not a test): the next-best-view guidance on rendered scenes.
+
+``--timing``: seconds of :func:`chaincal.guidance.next_best` (what ``GET /api/sessions/{id}/
+next-best`` computes on a new result) on a computed Scene B session with 10 images (2 images per
+link, 4 captures), first call and median of ``--repeat`` more, with the load average.
+
+    .venv/bin/python bench/guidance.py --timing [--scale 0.4] [--repeat 3]
+
+``--follow`` (default): from 1 image per link and 1 capture, render (``chaincal simulate --into
+--add``'s :func:`chaincal.simulate.addview.add_view`) and compute again, until the target (1.0 mm
+/ 0.05 deg) is reached:
+* guided: each time the top suggestion;
+* fixed protocol: another image per link from the other side (the guidance's 45 deg view to the
+  right, else left, else 25 deg), then more captures 200 mm left, right, forward, back of the
+  first and turned 10 deg.
+It prints the images added by each and the sigma after each step.
+
+    .venv/bin/python bench/guidance.py [--scenes A B] [--scale 0.4] [--max-steps 8]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from chaincal.bundle import load_bundle
+from chaincal.guidance import DEFAULT_TARGET, next_best
+from chaincal.pipeline import run_pipeline
+from chaincal.simulate import simulate_scene
+from chaincal.simulate.addview import add_view
+
+SEEDS = {"A": 1, "B": 2}
+FIXED_CAPTURES = [(-200.0, 0.0, 0.0), (200.0, 0.0, 0.0), (0.0, 200.0, 0.0), (0.0, -200.0, 0.0),
+                  (-200.0, 0.0, 10.0), (200.0, 0.0, -10.0), (-400.0, 0.0, 0.0), (400.0, 0.0, 0.0)]
+
+
+def _compute(folder: Path):
+    lb = load_bundle(folder)
+    res = run_pipeline(lb.bundle, lb.images)
+    sg = res["adjusted"]["sigmas"]["H_ccs_rcs"]
+    return lb.bundle, res, float(np.linalg.norm(sg["translation_mm"])), float(np.linalg.norm(sg["rotation_deg"]))
+
+
+def _reached(t, r) -> bool:
+    return t <= DEFAULT_TARGET["translation_mm"] and r <= DEFAULT_TARGET["rotation_deg"]
+
+
+def _fixed_pick(nb: dict, step: int, links: list[str]) -> dict | None:
+    """The fixed protocol's view number ``step`` from the offered candidates (all of them)."""
+    cands = nb["all"]
+    if step < len(links):
+        link = links[step]
+        for view, turn in (("right", "45°"), ("left", "45°"), ("right", "25°"), ("left", "25°")):
+            for c in cands:
+                if c["kind"] == "chain_image" and c["link"] == link and c["view"] == view and turn in c["instruction"]:
+                    return c
+        return next((c for c in cands if c["kind"] == "chain_image" and c["link"] == link), None)
+    for off in FIXED_CAPTURES[step - len(links):]:
+        for c in cands:
+            if c["kind"] == "capture" and (c["offset"]["sideways_mm"], c["offset"]["forward_mm"],
+                                           c["offset"]["turn_deg"]) == off:
+                return c
+    return None
+
+
+def follow(scene: str, scale: float, max_steps: int, tmp: Path, mode: str) -> tuple[int, list]:
+    folder = tmp / f"{scene}-{mode}"
+    shutil.copytree(tmp / f"{scene}-start", folder)
+    bundle, res, t, r = _compute(folder)
+    links = [f"{l['from']}-{l['to']}" for l in res["calibration_object"]["links"]]
+    steps = [(0, t, r, "start")]
+    n = 0
+    while not _reached(t, r) and n < max_steps:
+        nb = next_best(bundle, res, limit=1000)
+        nb["all"] = nb["candidates"]
+        pick = nb["candidates"][0] if mode == "guided" else _fixed_pick(nb, n, links)
+        if pick is None:
+            steps.append((n, t, r, "no candidate left"))
+            break
+        add_view(folder, pick, seed=100 + n)
+        n += 1
+        bundle, res, t, r = _compute(folder)
+        steps.append((n, t, r, f"{pick['kind']}: {pick['instruction']} (predicted "
+                               f"{pick['predicted_sigma']['translation_mm']:.3f} mm, "
+                               f"{pick['predicted_sigma']['rotation_deg']:.4f} deg)"))
+    return (n if _reached(t, r) else -1), steps
+
+
+def timing(scale: float, repeat: int, tmp: Path) -> None:
+    folder = tmp / "B-10"
+    simulate_scene("B", 2, folder, scale=scale, captures=4, images_per_link=2)
+    bundle, res, t, r = _compute(folder)
+    n_img = len(bundle.chain) + len(bundle.captures)
+    t0 = time.perf_counter()
+    nb = next_best(bundle, res)
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        next_best(bundle, res)
+        times.append(time.perf_counter() - t0)
+    print(f"Scene B, {n_img} images ({len(bundle.chain)} chain, {len(bundle.captures)} captures), scale {scale}: "
+          f"{nb['n_offered']} candidates; next_best first call {first:.2f} s, median of {repeat} "
+          f"{statistics.median(times):.2f} s (load average {os.getloadavg()[0]:.2f})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", nargs="+", default=["A", "B"])
+    ap.add_argument("--scale", type=float, default=0.4)
+    ap.add_argument("--max-steps", type=int, default=8)
+    ap.add_argument("--timing", action="store_true")
+    ap.add_argument("--repeat", type=int, default=3)
+    a = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        if a.timing:
+            timing(a.scale, a.repeat, tmp)
+            return
+        for scene in a.scenes:
+            simulate_scene(scene, SEEDS[scene], tmp / f"{scene}-start", scale=a.scale, captures=1, images_per_link=1)
+            out = {}
+            for mode in ("guided", "fixed"):
+                n, steps = follow(scene, a.scale, a.max_steps, tmp, mode)
+                out[mode] = n
+                print(f"Scene {scene} seed {SEEDS[scene]}, {mode}:")
+                for k, t, r, what in steps:
+                    print(f"  {k}: {t:.3f} mm {r:.4f} deg  {what}")
+            fmt = lambda n: f"{n} images" if n >= 0 else f"not reached in {a.max_steps}"  # noqa: E731
+            print(f"Scene {scene}: target {DEFAULT_TARGET['translation_mm']} mm / {DEFAULT_TARGET['rotation_deg']} deg "
+                  f"reached with guided {fmt(out['guided'])}, fixed protocol {fmt(out['fixed'])}")
+            print(json.dumps({"scene": scene, "guided": out["guided"], "fixed": out["fixed"]}))
+
+
+if __name__ == "__main__":
+    main()
