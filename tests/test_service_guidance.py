@@ -93,3 +93,54 @@ def test_bad_target_is_422_naming_the_field(server, computed, body, field):
         assert field in r.text
         assert c.get(f"/api/sessions/{sid}/next-best").json()["target"]["source"] == "default"
         assert c.put("/api/robots/999999/target", json={"translation_mm": 1, "rotation_deg": 0.1}).status_code == 404
+
+
+@pytest.mark.skipif(__import__("shutil").which("pdftotext") is None, reason="poppler-utils not installed")
+def test_report_has_the_sigma_after_each_result(server, computed, tmp_path):
+    import subprocess
+
+    from chaincal.report_guidance import sigma_history
+
+    _, _, sid, res = computed
+    with server.client() as c:
+        ids = [r["id"] for r in c.get(f"/api/sessions/{sid}/results").json()]
+        r = c.get(f"/api/sessions/{sid}/downloads/report")
+    assert r.status_code == 200, r.text
+    (tmp_path / "r.pdf").write_bytes(r.content)
+    text = subprocess.run(["pdftotext", "-layout", str(tmp_path / "r.pdf"), "-"], capture_output=True,
+                          text=True, check=True).stdout
+    assert "Precision target: the sigma after each added observation" in text
+    row = sigma_history([(ids[-1], res)])[0]
+    assert f"{row['translation_mm']:.3f}" in text and f"{row['rotation_deg']:.4f}" in text
+    assert row["chain_images"] == 2 and row["captures"] == 1
+    assert ("target was first met" in text) == (row["translation_mm"] <= 1.0 and row["rotation_deg"] <= 0.05)
+
+
+def test_sigma_history_rows_say_what_was_added():
+    from chaincal.report_guidance import guidance_section, sigma_history
+
+    def doc(n_chain, n_cap, t, r):
+        return {"calibration_object": {"links": [{}] * n_chain}, "captures": [{}] * n_cap,
+                "adjusted": {"sigmas": {"H_ccs_rcs": {"translation_mm": [t, 0, 0], "rotation_deg": [r, 0, 0]}}}}
+
+    h = sigma_history([(1, doc(2, 1, 1.9, 0.07)), (2, doc(2, 2, 0.7, 0.03)), (3, {"captures": []})])
+    assert [x["translation_mm"] for x in h] == [1.9, 0.7, None]
+
+    class W:
+        def __init__(self):
+            self.out = []
+
+        def heading(self, s, level=1):
+            self.out.append(s)
+
+        def para(self, s, **k):
+            self.out.append(s)
+
+        def table(self, header, rows, align=None):
+            self.out.extend(" | ".join(r) for r in rows)
+
+    w = W()
+    guidance_section(w, h[:2], {"translation_mm": 1.0, "rotation_deg": 0.05, "source": "default"})
+    assert "1 | start | 2 / 1 | 1.900 | 0.0700 | no" in w.out
+    assert "2 | +1 capture(s) | 2 / 2 | 0.700 | 0.0300 | yes" in w.out
+    assert w.out[-1] == "The target was first met by result 2 with 2 chain image(s) and 2 capture(s)."

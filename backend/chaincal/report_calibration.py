@@ -45,7 +45,7 @@ def _single_study(result: Mapping[str, Any], bundle) -> dict | None:
 
 
 def calibration_report(result: Mapping[str, Any], bundle=None, extra: Mapping[str, Any] | None = None,
-                       images=None) -> bytes:
+                       images=None, guidance: Mapping[str, Any] | None = None) -> bytes:
     """PDF report of one calibration.
 
     Parameters
@@ -56,6 +56,9 @@ def calibration_report(result: Mapping[str, Any], bundle=None, extra: Mapping[st
     extra : optional ``{label: value}`` lines for the header (e.g. session id, operator).
     images : the bundle's :class:`chaincal.bundle.ImageSource`, for the per-image pages (chain and
         capture images with detected corners and residuals); without it these are left out.
+    guidance : ``{"history": rows of :func:`chaincal.report_guidance.sigma_history`, "target":
+        {translation_mm, rotation_deg, source}}``: the sigma after each added observation against
+        the guidance's target (a last section); None leaves it out.
 
     Returns
     -------
@@ -87,6 +90,10 @@ def calibration_report(result: Mapping[str, Any], bundle=None, extra: Mapping[st
     _section_captures(w, result, bundle, residuals)
     _section_evaluation(w, result, bundle)
     _adjusted_section(w, result.get("adjusted"))
+    if guidance:
+        from .report_guidance import guidance_section
+
+        guidance_section(w, guidance["history"], guidance["target"])
     return w.close()
 
 

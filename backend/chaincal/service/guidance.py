@@ -100,3 +100,22 @@ def next_best(dbm: Database, session_id: int, limit: int = 10) -> dict:
         pending = _pending(load_session(db, session_id), ctx.bundle)
     return {**hit, "session_id": session_id, "result_id": ctx.result_id, "target": target,
             "pending": pending}
+
+
+def report_guidance(dbm: Database, session_id: int, up_to_result: int) -> dict:
+    """``{"history", "target"}`` for the calibration report: the sigma of every result of the
+    session up to ``up_to_result`` (oldest first) and the session's effective target."""
+    import json
+
+    from sqlalchemy import select
+
+    from ..report_guidance import sigma_history
+
+    with dbm.read() as db:
+        sess = load_session(db, session_id)
+        target = effective_target(sess)
+        rows = db.execute(select(m.Result.id, m.Result.document).where(m.Result.session_id == session_id,
+                                                                       m.Result.id <= up_to_result)
+                          .order_by(m.Result.id)).all()
+        docs = [(rid, json.loads(doc)) for rid, doc in rows]
+    return {"history": sigma_history(docs), "target": target}

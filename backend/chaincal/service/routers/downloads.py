@@ -9,6 +9,8 @@ Results never change, so the slow files (PDF, scene) are kept in a small in-memo
 
 from __future__ import annotations
 
+import json
+
 import logging
 import threading
 from collections import OrderedDict
@@ -71,7 +73,8 @@ def _report(ctx: ResultContext, q: dict):
 
     pdf = calibration_report(ctx.document, ctx.bundle, extra={"session id": ctx.session_id,
                                                               "result id": ctx.result_id},
-                             images=ctx.images if ctx.bundle is not None else None)
+                             images=ctx.images if ctx.bundle is not None else None,
+                             guidance=json.loads(q["guidance"]) if q.get("guidance") else None)
     return pdf, f"{ex._slug(ctx.document.get('name'))}_report.pdf", "application/pdf"
 
 
@@ -141,6 +144,16 @@ def _attachment(content: bytes, filename: str, media_type: str) -> Response:
         disp += f"; filename*=UTF-8''{quote(filename)}"
     return Response(content, media_type=media_type, headers={"Content-Disposition": disp,
                                                              "Cache-Control": "no-cache"})
+
+
+def _guidance(dbm: Database, ctx: ResultContext, kind: str) -> dict:
+    """For the report: the sigma after each result of the session and the guidance target, as
+    JSON text (hashable: it is part of the report's cache key)."""
+    if kind != "report":
+        return {}
+    from ..guidance import report_guidance
+
+    return {"guidance": json.dumps(report_guidance(dbm, ctx.session_id, ctx.result_id))}
 
 
 def _produce(ctx: ResultContext, kind: str, q: dict) -> tuple[bytes, str, str]:
@@ -219,7 +232,7 @@ def session_download(session_id: int, kind: str, result_id: int | None = Query(N
                      parent_frame: str = PARENT, child_frame: str = CHILD, magnify: float = Query(1.0, gt=0, le=1e4),
                      dbm: Database = Depends(get_dbm)) -> Response:
     ctx = result_context(dbm, session_id=session_id, result_id=result_id)
-    q = {**_frames(parent_frame, child_frame), "magnify": magnify}
+    q = {**_frames(parent_frame, child_frame), "magnify": magnify, **_guidance(dbm, ctx, kind)}
     return _attachment(*_produce(ctx, kind, q))
 
 
@@ -235,7 +248,7 @@ def result_downloads(result_id: int, parent_frame: str = PARENT, child_frame: st
 def result_download(result_id: int, kind: str, parent_frame: str = PARENT, child_frame: str = CHILD,
                     magnify: float = Query(1.0, gt=0, le=1e4), dbm: Database = Depends(get_dbm)) -> Response:
     ctx = result_context(dbm, result_id=result_id)
-    q = {**_frames(parent_frame, child_frame), "magnify": magnify}
+    q = {**_frames(parent_frame, child_frame), "magnify": magnify, **_guidance(dbm, ctx, kind)}
     return _attachment(*_produce(ctx, kind, q))
 
 
