@@ -16,6 +16,12 @@ link, 4 captures), first call and median of ``--repeat`` more, with the load ave
 It prints the images added by each and the sigma after each step.
 
     .venv/bin/python bench/guidance.py [--scenes A B] [--scale 0.4] [--max-steps 8]
+
+``--detect-all``: every candidate offered at the start is rendered (without adding it) and its
+plates detected as the pipeline detects them; prints per kind the number offered and the
+smallest fraction of a plate's corners found.
+
+    .venv/bin/python bench/guidance.py --detect-all [--scenes A B] [--scale 0.4]
 """
 from __future__ import annotations
 
@@ -34,7 +40,8 @@ from chaincal.bundle import load_bundle
 from chaincal.guidance import DEFAULT_TARGET, next_best
 from chaincal.pipeline import run_pipeline
 from chaincal.simulate import simulate_scene
-from chaincal.simulate.addview import add_view
+from chaincal.simulate.addview import add_view, render_suggested
+from chaincal.targets import detect_plates
 
 SEEDS = {"A": 1, "B": 2}
 FIXED_CAPTURES = [(-200.0, 0.0, 0.0), (200.0, 0.0, 0.0), (0.0, 200.0, 0.0), (0.0, -200.0, 0.0),
@@ -98,17 +105,38 @@ def timing(scale: float, repeat: int, tmp: Path) -> None:
     simulate_scene("B", 2, folder, scale=scale, captures=4, images_per_link=2)
     bundle, res, t, r = _compute(folder)
     n_img = len(bundle.chain) + len(bundle.captures)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     nb = next_best(bundle, res)
-    first = time.perf_counter() - t0
-    times = []
+    first, first_cpu = time.perf_counter() - t0, time.process_time() - c0
+    times, cpus = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         next_best(bundle, res)
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     print(f"Scene B, {n_img} images ({len(bundle.chain)} chain, {len(bundle.captures)} captures), scale {scale}: "
-          f"{nb['n_offered']} candidates; next_best first call {first:.2f} s, median of {repeat} "
-          f"{statistics.median(times):.2f} s (load average {os.getloadavg()[0]:.2f})")
+          f"{nb['n_offered']} candidates; next_best first call {first:.2f} s (cpu {first_cpu:.2f} s), median of "
+          f"{repeat} {statistics.median(times):.2f} s (cpu {statistics.median(cpus):.2f} s; load average "
+          f"{os.getloadavg()[0]:.2f}, {os.cpu_count()} cores)")
+
+
+def detect_all(scene: str, tmp: Path) -> None:
+    folder = tmp / f"{scene}-start"
+    bundle, res, t, r = _compute(folder)
+    nb = next_best(bundle, res, limit=1000)
+    worst: dict[str, tuple[float, str]] = {}
+    counts: dict[str, int] = {}
+    for k, c in enumerate(nb["candidates"]):
+        img, _, plates = render_suggested(folder, c, seed=k)
+        det = detect_plates(img, {p: bundle.plates[p] for p in plates})
+        frac = min((len(det[p].ids) if p in det else 0) / len(bundle.plates[p].corners_mm()) for p in plates)
+        counts[c["kind"]] = counts.get(c["kind"], 0) + 1
+        if frac < worst.get(c["kind"], (2.0, ""))[0]:
+            worst[c["kind"]] = (frac, c["instruction"])
+    for kind, n in counts.items():
+        f, what = worst[kind]
+        print(f"Scene {scene} seed {SEEDS[scene]}: {n} {kind} candidates rendered; smallest fraction of a plate's "
+              f"corners detected {100 * f:.0f} % ({what})")
 
 
 def main() -> None:
@@ -118,6 +146,7 @@ def main() -> None:
     ap.add_argument("--max-steps", type=int, default=8)
     ap.add_argument("--timing", action="store_true")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--detect-all", action="store_true")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -126,6 +155,9 @@ def main() -> None:
             return
         for scene in a.scenes:
             simulate_scene(scene, SEEDS[scene], tmp / f"{scene}-start", scale=a.scale, captures=1, images_per_link=1)
+            if a.detect_all:
+                detect_all(scene, tmp)
+                continue
             out = {}
             for mode in ("guided", "fixed"):
                 n, steps = follow(scene, a.scale, a.max_steps, tmp, mode)

@@ -54,6 +54,64 @@ def _next_name(folder: Path, sub: str) -> str:
     return f"{sub}/{k:02d}.png"
 
 
+def _scene_view(session: dict, truth: dict, view: dict):
+    """``(camera name, H_w_cam (4, 4), plates it must see, plates, H_tcs_rcs or None)`` of a view
+    in the true scene (W = TCS); ValueError naming the field when it is malformed or not seen."""
+    plates = truth_plates(truth)
+    by_name = {p.name: p for p in plates}
+    kind = view.get("kind")
+    H_tcs_rcs = None
+    if kind == "chain_image":
+        plate = view.get("plate")
+        if plate not in by_name:
+            raise ValueError(f"view.plate {plate!r}: the bundle has plates {', '.join(by_name)}")
+        names = view.get("plates") or []
+        if len(names) != 2 or any(n not in by_name for n in names):
+            raise ValueError("view.plates: give the two plates of the link, e.g. ['P1', 'P2']")
+        cam_name = view.get("camera") or "aux"
+        H_pc = np.array(view.get("H_plate_camera"), float)
+        if H_pc.shape != (4, 4):
+            raise ValueError("view.H_plate_camera: a 4x4 camera pose in the plate's frame [mm]")
+        H_w_cam = by_name[plate].H_w_p @ H_pc
+        targets, ranges = list(names), (18.0, 65.0)
+    elif kind == "capture":
+        rp = view.get("robot_pose") or {}
+        try:
+            refl = np.array(rp["reflector_tcs"], float).reshape(3)
+            yaw = float(rp["yaw_deg"])
+        except (KeyError, TypeError, ValueError):
+            raise ValueError("view.robot_pose: give reflector_tcs [x, y, z] mm and yaw_deg") from None
+        R = Rz_deg(yaw)
+        H_tcs_rcs = make_H(R, refl - R @ np.array(truth["reflector_rcs"], float))
+        cam_name = "robot"
+        H_w_cam = H_tcs_rcs @ np.array(truth["H_rcs_ccs"], float)
+        targets, ranges = [plates[-1].name], (15.0, 60.0)
+    else:
+        raise ValueError(f"view.kind {kind!r}: use 'chain_image' or 'capture'")
+    if cam_name not in session["cameras"]:
+        raise ValueError(f"view.camera {cam_name!r}: the bundle has cameras {', '.join(session['cameras'])}")
+    cam = CameraSpec(**session["cameras"][cam_name]).model_obj()
+    for n in targets:
+        if not plate_detectable(cam, H_w_cam, by_name[n], plates, ranges):
+            raise ValueError(f"plate {n} would not be seen whole and decodable from this view")
+    return cam_name, cam, H_w_cam, targets, plates, H_tcs_rcs
+
+
+def render_suggested(bundle_dir: Path, view: dict, seed: int = 0, noise: bool = True):
+    """Render ``view`` in the true scene of a simulated bundle without changing it.
+
+    Returns
+    -------
+    (image (height, width) uint8, camera name, names of the plates the view must show)
+    """
+    folder = Path(bundle_dir)
+    session = json.loads((folder / "session.json").read_text())
+    truth = json.loads((folder / "truth.json").read_text())
+    cam_name, cam, H_w_cam, targets, plates, _ = _scene_view(session, truth, view)
+    rng = np.random.default_rng([int(seed), 2025])
+    return render_view(cam, inv_H(H_w_cam), plates, rng, noise), cam_name, targets
+
+
 def add_view(bundle_dir: Path, view: dict, seed: int = 0, noise: bool = True) -> dict:
     """Render ``view`` (a chain image or a capture, module docstring) into the bundle folder.
 
@@ -77,51 +135,20 @@ def add_view(bundle_dir: Path, view: dict, seed: int = 0, noise: bool = True) ->
     folder = Path(bundle_dir)
     session = json.loads((folder / "session.json").read_text())
     truth = json.loads((folder / "truth.json").read_text())
-    plates = truth_plates(truth)
-    by_name = {p.name: p for p in plates}
+    cam_name, cam, H_w_cam, targets, plates, H_tcs_rcs = _scene_view(session, truth, view)
     rng = np.random.default_rng([int(seed), 2025])
-    kind = view.get("kind")
-    if kind == "chain_image":
-        plate = view.get("plate")
-        if plate not in by_name:
-            raise ValueError(f"view.plate {plate!r}: the bundle has plates {', '.join(by_name)}")
-        names = view.get("plates") or []
-        if len(names) != 2 or any(n not in by_name for n in names):
-            raise ValueError("view.plates: give the two plates of the link, e.g. ['P1', 'P2']")
-        cam_name = view.get("camera") or "aux"
-        H_pc = np.array(view.get("H_plate_camera"), float)
-        if H_pc.shape != (4, 4):
-            raise ValueError("view.H_plate_camera: a 4x4 camera pose in the plate's frame [mm]")
-        H_w_cam = by_name[plate].H_w_p @ H_pc
-        sub, targets, ranges = "chain", names, (18.0, 65.0)
-    elif kind == "capture":
-        rp = view.get("robot_pose") or {}
-        try:
-            refl = np.array(rp["reflector_tcs"], float).reshape(3)
-            yaw = float(rp["yaw_deg"])
-        except (KeyError, TypeError, ValueError):
-            raise ValueError("view.robot_pose: give reflector_tcs [x, y, z] mm and yaw_deg") from None
-        R = Rz_deg(yaw)
-        refl_rcs = np.array(truth["reflector_rcs"], float)
-        H_tcs_rcs = make_H(R, refl - R @ refl_rcs)
-        cam_name = "robot"
-        H_w_cam = H_tcs_rcs @ np.array(truth["H_rcs_ccs"], float)
-        sub, targets, ranges = "robot", [plates[-1].name], (15.0, 60.0)
-    else:
-        raise ValueError(f"view.kind {kind!r}: use 'chain_image' or 'capture'")
-    cam = CameraSpec(**session["cameras"][cam_name]).model_obj()
-    for n in targets:
-        if not plate_detectable(cam, H_w_cam, by_name[n], plates, ranges):
-            raise ValueError(f"plate {n} would not be seen whole and decodable from this view")
     img = render_view(cam, inv_H(H_w_cam), plates, rng, noise)
+    sub = "chain" if H_tcs_rcs is None else "robot"
     rel = _next_name(folder, sub)
     (folder / sub).mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(folder / rel), img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-    if kind == "chain_image":
-        entry = {"image": rel, "camera": cam_name, "plates": list(names)}
+    if H_tcs_rcs is None:
+        entry = {"image": rel, "camera": cam_name, "plates": targets}
         session["chain"].append(entry)
-        truth.setdefault("chain", []).append({"image": rel, "plates": list(names), "H_tcs_acs": H_w_cam.tolist()})
+        truth.setdefault("chain", []).append({"image": rel, "plates": targets, "H_tcs_acs": H_w_cam.tolist()})
     else:
+        refl_rcs = np.array(truth["reflector_rcs"], float)
+        yaw = float(view["robot_pose"]["yaw_deg"])
         p = transform_points(H_tcs_rcs, refl_rcs)[0]
         read = p + (rng.normal(0.0, tracker_sigma_mm(float(np.linalg.norm(p))), 3) if noise else 0.0)
         y = yaw + (rng.normal(0.0, YAW_SIGMA_DEG) if noise else 0.0)
@@ -130,7 +157,7 @@ def add_view(bundle_dir: Path, view: dict, seed: int = 0, noise: bool = True) ->
             pose["imu_yaw_deg"] = _wrap(y - float(truth.get("heading_offset_deg", 0.0)))
         else:
             pose["yaw_deg"] = _wrap(y)
-        entry = {"image": rel, "camera": cam_name, "plate": plates[-1].name, "robot_pose": pose}
+        entry = {"image": rel, "camera": cam_name, "plate": targets[0], "robot_pose": pose}
         session["captures"].append(entry)
         truth.setdefault("captures", []).append({"image": rel, "H_tcs_rcs": H_tcs_rcs.tolist(), "yaw_deg": yaw,
                                                  "reflector_tcs": p.tolist()})
@@ -143,4 +170,4 @@ def _wrap(a: float) -> float:
     return float((a + 180.0) % 360.0 - 180.0)
 
 
-__all__ = ["add_view", "truth_plates"]
+__all__ = ["add_view", "render_suggested", "truth_plates"]
