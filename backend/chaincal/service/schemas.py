@@ -230,6 +230,9 @@ class ChainLinkIn(In):
     camera: Name
     plates: tuple[Name, Name] = Field(description="[P_{i-1}, P_i]: the two plates the image links")
     filename: str | None = Field(None, max_length=400, description="Name inside exported bundles")
+    replaces: int | None = Field(None, description=(
+        "Stable id of a stored chain image this one replaces (it takes its place, in one "
+        "transaction: a refused image leaves the old one stored; 409 when it is no longer stored)"))
 
 
 class PoseIn(In):
@@ -335,6 +338,7 @@ class ImageDetections(Out):
 
 
 class ChainLinkOut(Out):
+    id: int = Field(description="Stable id (send it as expected_id when editing or removing the item)")
     index: int
     image_id: int
     filename: str
@@ -344,6 +348,7 @@ class ChainLinkOut(Out):
 
 
 class StereoImageOut(Out):
+    id: int = Field(description="Stable id (send it as expected_id when editing or removing the item)")
     index: int
     image_id: int
     filename: str
@@ -353,6 +358,7 @@ class StereoImageOut(Out):
 
 
 class CaptureOut(Out):
+    id: int = Field(description="Stable id (send it as expected_id when editing or removing the item)")
     index: int
     image_id: int
     filename: str
@@ -363,6 +369,7 @@ class CaptureOut(Out):
 
 
 class ShotOut(Out):
+    id: int = Field(description="Stable id (send it as expected_id when editing or removing the item)")
     index: int
     point_px: Vec2
     robot_pose: PoseReading

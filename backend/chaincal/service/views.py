@@ -53,7 +53,7 @@ def object_out(db: Session, obj: m.CalibrationObject, cams: dict[str, m.Camera] 
     plates = {p.key: p.plate for p in obj.plates}
     cams_all = {c.key: c.camera for c in obj.cameras}
     cams_all.update({k: v for k, v in (cams or {}).items() if k not in cams_all})
-    chain = [s.ChainLinkOut(index=c.position, image_id=c.image_id, filename=c.filename, camera=c.camera_key,
+    chain = [s.ChainLinkOut(id=c.id, index=c.position, image_id=c.image_id, filename=c.filename, camera=c.camera_key,
                             plates=(c.plate_from, c.plate_to),
                             detection=stored_detections(db, c.image_id, cams_all.get(c.camera_key),
                                                         c.camera_key, plates, [c.plate_from, c.plate_to]))
@@ -61,7 +61,7 @@ def object_out(db: Session, obj: m.CalibrationObject, cams: dict[str, m.Camera] 
     stereo = None
     if obj.nest_source == "stereo":
         stereo = s.NestStereoOut(camera=obj.stereo_camera, reflector_offset_mm=obj.stereo_offset_mm,
-                                 images=[s.StereoImageOut(index=i.position, image_id=i.image_id,
+                                 images=[s.StereoImageOut(id=i.id, index=i.position, image_id=i.image_id,
                                                           filename=i.filename, camera=i.camera_key,
                                                           nests_px={k: tuple(v) for k, v in i.nests_px.items()})
                                          for i in obj.stereo_images])
@@ -170,7 +170,7 @@ def session_detail(db: Session, sess: m.CalibrationSession) -> s.SessionDetail:
     summary = session_summary(db, sess, comp.complete)
     cams = session_cameras(sess)
     plates = {p.key: p.plate for p in sess.object.plates}
-    captures = [s.CaptureOut(index=c.position, image_id=c.image_id, filename=c.filename, camera=c.camera_key,
+    captures = [s.CaptureOut(id=c.id, index=c.position, image_id=c.image_id, filename=c.filename, camera=c.camera_key,
                              plate=c.plate_key, robot_pose=c.robot_pose,
                              detection=stored_detections(db, c.image_id, cams.get(c.camera_key), c.camera_key,
                                                          plates, [c.plate_key]))
@@ -180,7 +180,7 @@ def session_detail(db: Session, sess: m.CalibrationSession) -> s.SessionDetail:
         ev = s.EvaluationOut(
             reference_point_tcs=tuple(sess.evaluation.reference_point_tcs)
             if sess.evaluation.reference_point_tcs else None,
-            shots=[s.ShotOut(index=sh.position, point_px=tuple(sh.point_px), robot_pose=sh.robot_pose,
+            shots=[s.ShotOut(id=sh.id, index=sh.position, point_px=tuple(sh.point_px), robot_pose=sh.robot_pose,
                              image_id=sh.image_id, filename=sh.filename, camera=sh.camera_key)
                    for sh in sess.evaluation.shots])
     fin = db.get(m.Finalisation, sess.id)

@@ -1720,6 +1720,11 @@ export interface components {
             detection?: components["schemas"]["ImageDetections"] | null;
             /** Filename */
             filename: string;
+            /**
+             * Id
+             * @description Stable id (send it as expected_id when editing or removing the item)
+             */
+            id: number;
             /** Image Id */
             image_id: number;
             /** Index */
@@ -1752,6 +1757,11 @@ export interface components {
              * @description [P_{i-1}, P_i]: the two plates the image links
              */
             plates: string[];
+            /**
+             * Replaces
+             * @description Stable id of a stored chain image this one replaces (it takes its place, in one transaction: a refused image leaves the old one stored; 409 when it is no longer stored)
+             */
+            replaces?: number | null;
         };
         /** ChainLinkOut */
         ChainLinkOut: {
@@ -1760,6 +1770,11 @@ export interface components {
             detection?: components["schemas"]["ImageDetections"] | null;
             /** Filename */
             filename: string;
+            /**
+             * Id
+             * @description Stable id (send it as expected_id when editing or removing the item)
+             */
+            id: number;
             /** Image Id */
             image_id: number;
             /** Index */
@@ -2990,6 +3005,11 @@ export interface components {
             camera: string | null;
             /** Filename */
             filename: string | null;
+            /**
+             * Id
+             * @description Stable id (send it as expected_id when editing or removing the item)
+             */
+            id: number;
             /** Image Id */
             image_id: number | null;
             /** Index */
@@ -3062,6 +3082,11 @@ export interface components {
             detection?: components["schemas"]["ImageDetections"] | null;
             /** Filename */
             filename: string;
+            /**
+             * Id
+             * @description Stable id (send it as expected_id when editing or removing the item)
+             */
+            id: number;
             /** Image Id */
             image_id: number;
             /** Index */
@@ -7115,7 +7140,10 @@ export interface operations {
     };
     delete_capture_api_sessions__session_id__captures__index__delete: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description The item's stable id as last seen (its `id`); when the item at this index is another one (the list changed since), the request is refused with 409 and nothing changes */
+                expected_id?: number | null;
+            };
             header?: never;
             path: {
                 index: number;
@@ -7190,7 +7218,10 @@ export interface operations {
     };
     patch_capture_api_sessions__session_id__captures__index__patch: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description The item's stable id as last seen (its `id`); when the item at this index is another one (the list changed since), the request is refused with 409 and nothing changes */
+                expected_id?: number | null;
+            };
             header?: never;
             path: {
                 index: number;
@@ -7387,7 +7418,10 @@ export interface operations {
     };
     delete_chain_link_api_sessions__session_id__chain__index__delete: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description The item's stable id as last seen (its `id`); when the item at this index is another one (the list changed since), the request is refused with 409 and nothing changes */
+                expected_id?: number | null;
+            };
             header?: never;
             path: {
                 index: number;
@@ -7882,7 +7916,10 @@ export interface operations {
     };
     delete_shot_api_sessions__session_id__evaluation_shots__index__delete: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description The item's stable id as last seen (its `id`); when the item at this index is another one (the list changed since), the request is refused with 409 and nothing changes */
+                expected_id?: number | null;
+            };
             header?: never;
             path: {
                 index: number;
@@ -7957,7 +7994,10 @@ export interface operations {
     };
     patch_shot_api_sessions__session_id__evaluation_shots__index__patch: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description The item's stable id as last seen (its `id`); when the item at this index is another one (the list changed since), the request is refused with 409 and nothing changes */
+                expected_id?: number | null;
+            };
             header?: never;
             path: {
                 index: number;
@@ -8448,7 +8488,10 @@ export interface operations {
     };
     delete_stereo_image_api_sessions__session_id__nest_stereo_images__index__delete: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description The item's stable id as last seen (its `id`); when the item at this index is another one (the list changed since), the request is refused with 409 and nothing changes */
+                expected_id?: number | null;
+            };
             header?: never;
             path: {
                 index: number;
@@ -9293,7 +9336,10 @@ export interface operations {
     };
     delete_tracker_nest_api_sessions__session_id__tracker_nests__name__delete: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description The id of the nest's newest reading as last seen; 409 when it was entered again or removed since */
+                expected_id?: number | null;
+            };
             header?: never;
             path: {
                 name: string;

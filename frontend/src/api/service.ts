@@ -23,6 +23,14 @@ export type ObjectOut = S['ObjectOut'];
 
 const enc = encodeURIComponent;
 
+/** A stored list item as the wizard last read it: its position (the path) and its stable id
+ * (sent as expected_id: the service answers 409 and changes nothing when the list changed). */
+export interface ItemRef {
+  index: number;
+  id: string | number;
+}
+const item = (base: string, r: ItemRef) => url(`${base}/${r.index}`, { expected_id: r.id });
+
 export function previewUrl(imageId: string | number, max = 1600): string {
   return url(`/api/images/${enc(String(imageId))}/preview`, { max });
 }
@@ -64,8 +72,8 @@ export const api = {
 
   addChainLink: (sessionId: string | number, body: S['ChainLinkIn']) =>
     request<ChainLinkOut>(`/api/sessions/${enc(String(sessionId))}/chain`, { json: body }),
-  deleteChainLink: (sessionId: string | number, index: number) =>
-    request<unknown>(`/api/sessions/${enc(String(sessionId))}/chain/${index}`, { method: 'DELETE' }),
+  deleteChainLink: (sessionId: string | number, ref: ItemRef) =>
+    request<unknown>(item(`/api/sessions/${enc(String(sessionId))}/chain`, ref), { method: 'DELETE' }),
 
   putNests: (sessionId: string | number, body: S['NestsIn']) =>
     request<unknown>(`/api/sessions/${enc(String(sessionId))}/nests`, { method: 'PUT', json: body }),
@@ -78,16 +86,16 @@ export const api = {
 
   addCapture: (sessionId: string | number, body: S['CaptureIn']) =>
     request<CaptureOut>(`/api/sessions/${enc(String(sessionId))}/captures`, { json: body }),
-  patchCapture: (sessionId: string | number, index: number, body: S['CapturePatch']) =>
-    request<CaptureOut>(`/api/sessions/${enc(String(sessionId))}/captures/${index}`, { method: 'PATCH', json: body }),
-  patchShot: (sessionId: string | number, index: number, body: S['ShotPatch']) =>
-    request<ShotOut>(`/api/sessions/${enc(String(sessionId))}/evaluation/shots/${index}`, { method: 'PATCH', json: body }),
-  deleteTrackerNest: (sessionId: string | number, name: string) =>
-    request<unknown>(`/api/sessions/${enc(String(sessionId))}/tracker/nests/${enc(name)}`, { method: 'DELETE' }),
-  deleteStereoImage: (sessionId: string | number, index: number) =>
-    request<unknown>(`/api/sessions/${enc(String(sessionId))}/nest-stereo/images/${index}`, { method: 'DELETE' }),
-  deleteCapture: (sessionId: string | number, index: number) =>
-    request<unknown>(`/api/sessions/${enc(String(sessionId))}/captures/${index}`, { method: 'DELETE' }),
+  patchCapture: (sessionId: string | number, ref: ItemRef, body: S['CapturePatch']) =>
+    request<CaptureOut>(item(`/api/sessions/${enc(String(sessionId))}/captures`, ref), { method: 'PATCH', json: body }),
+  patchShot: (sessionId: string | number, ref: ItemRef, body: S['ShotPatch']) =>
+    request<ShotOut>(item(`/api/sessions/${enc(String(sessionId))}/evaluation/shots`, ref), { method: 'PATCH', json: body }),
+  deleteTrackerNest: (sessionId: string | number, name: string, readingId?: string | number) =>
+    request<unknown>(url(`/api/sessions/${enc(String(sessionId))}/tracker/nests/${enc(name)}`, { expected_id: readingId }), { method: 'DELETE' }),
+  deleteStereoImage: (sessionId: string | number, ref: ItemRef) =>
+    request<unknown>(item(`/api/sessions/${enc(String(sessionId))}/nest-stereo/images`, ref), { method: 'DELETE' }),
+  deleteCapture: (sessionId: string | number, ref: ItemRef) =>
+    request<unknown>(item(`/api/sessions/${enc(String(sessionId))}/captures`, ref), { method: 'DELETE' }),
 
   addHeadingReading: (sessionId: string | number, body: S['HeadingReadingIn']) =>
     request<S['ReadingOut']>(`/api/sessions/${enc(String(sessionId))}/heading-readings`, { json: body }),
@@ -95,8 +103,8 @@ export const api = {
     request<S['EvaluationOut']>(`/api/sessions/${enc(String(sessionId))}/evaluation`, { method: 'PUT', json: body }),
   addShot: (sessionId: string | number, body: S['ShotIn']) =>
     request<ShotOut>(`/api/sessions/${enc(String(sessionId))}/evaluation/shots`, { json: body }),
-  deleteShot: (sessionId: string | number, index: number) =>
-    request<unknown>(`/api/sessions/${enc(String(sessionId))}/evaluation/shots/${index}`, { method: 'DELETE' }),
+  deleteShot: (sessionId: string | number, ref: ItemRef) =>
+    request<unknown>(item(`/api/sessions/${enc(String(sessionId))}/evaluation/shots`, ref), { method: 'DELETE' }),
 
   finalise: (sessionId: string | number, body: S['FinaliseIn'] = {}) =>
     request<SessionDetail>(`/api/sessions/${enc(String(sessionId))}/finalise`, { json: body }),

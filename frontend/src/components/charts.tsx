@@ -6,7 +6,7 @@ export type LinkStatus = 'ok' | 'weak' | 'bad' | 'empty';
 
 export function ChainGraph(props: {
   order: string[];
-  links: { plates: [string, string]; status: LinkStatus; label?: string }[];
+  links: { plates: [string, string]; status: LinkStatus; label?: string; count?: number }[];
   camera?: string;
   testid: string;
 }) {
@@ -24,7 +24,7 @@ export function ChainGraph(props: {
         const b = props.order.indexOf(l.plates[1]);
         if (a < 0 || b < 0) return null;
         return (
-          <g key={i} data-testid={`${props.testid}-link-${i}`} data-status={l.status}>
+          <g key={i} data-testid={`${props.testid}-link-${i}`} data-status={l.status} data-count={l.count}>
             <line x1={x(a) + 24} y1={y} x2={x(b) - 24} y2={y} stroke={stroke[l.status]} strokeWidth={4} strokeDasharray={l.status === 'empty' ? '8 6' : undefined} />
             <text x={(x(a) + x(b)) / 2} y={y - 14} textAnchor="middle" fontSize={13} fill={stroke[l.status]}>
               {l.label ?? `image ${i + 1}`}

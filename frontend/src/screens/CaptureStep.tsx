@@ -69,14 +69,14 @@ export function CaptureStep() {
 }
 
 function CaptureCard(props: { capture: CaptureDraft; index: number }) {
-  const { state, dispatch, refresh, detail } = useWizard();
+  const { state, dispatch, refresh, detail, onStale } = useWizard();
   const c = props.capture;
   const onServer = !!c.image?.itemId;
   const [editing, setEditing] = useState(false);
   const ro = state.readOnly || (onServer && !editing);
   const checks = checksOfField(state.result, `captures[${props.index}]`);
   const { busy, error, act } = useAction(c.error ?? null);
-  const serverCap = onServer ? detail?.captures.find((x) => String(x.index) === c.image!.itemId) : undefined;
+  const serverCap = onServer ? detail?.captures.find((x) => String(x.id) === c.image!.itemId) : undefined;
   const [fetched, setFetched] = useState<ImageDetections | null>(null);
   useEffect(() => {
     // Captures imported from a bundle carry no detection yet: ask the service once.
@@ -102,18 +102,33 @@ function CaptureCard(props: { capture: CaptureDraft; index: number }) {
       image_id: Number(c.image!.imageId), camera: c.camera, plate: c.plate, robot_pose: poseIn(pose),
       filename: taken ? `robot/${String(props.index + 1).padStart(2, '0')}-${c.image!.fileName}` : `robot/${c.image!.fileName}`,
     });
-    dispatch({ type: 'setCapture', id: c.id, patch: { image: { ...c.image!, itemId: String(out.index) } } });
+    dispatch({ type: 'setCapture', id: c.id, patch: { image: { ...c.image!, itemId: String(out.id), itemIndex: out.index } } });
     await refresh();
   });
 
+  const ref = () => ({ index: c.image!.itemIndex ?? props.index, id: c.image!.itemId! });
+  const name = `capture ${props.index + 1} (${c.image?.fileName ?? 'no image'})`;
   const remove = act(async () => {
-    if (onServer) await api.deleteCapture(state.sessionId!, Number(c.image!.itemId));
+    try {
+      if (onServer) await api.deleteCapture(state.sessionId!, ref());
+    } catch (e) {
+      if (await onStale(e, `remove ${name}`)) return;
+      throw e;
+    }
     dispatch({ type: 'removeCapture', id: c.id });
     await refresh();
   });
   const savePose = act(async () => {
     const pose = robotPose(c.pose, `captures[${props.index}].robot_pose`);
-    await api.patchCapture(state.sessionId!, Number(c.image!.itemId), { robot_pose: poseIn(pose) });
+    try {
+      await api.patchCapture(state.sessionId!, ref(), { robot_pose: poseIn(pose) });
+    } catch (e) {
+      if (await onStale(e, `save the pose of ${name}`)) {
+        setEditing(false);
+        return;
+      }
+      throw e;
+    }
     setEditing(false);
     await refresh();
   });

@@ -79,7 +79,7 @@ export function PixelImport() {
       const s = shots[r.shot];
       if (!s) continue;
       const stored = s.itemId ?? s.image?.itemId;
-      if (stored) await api.patchShot(state.sessionId!, Number(stored), { point_px: r.point });
+      if (stored) await api.patchShot(state.sessionId!, { index: s.itemIndex ?? s.image?.itemIndex ?? r.shot, id: stored }, { point_px: r.point });
       else dispatch({ type: 'setShot', id: s.id, patch: { point: r.point } });
       n += 1;
     }

@@ -138,12 +138,13 @@ export function EvaluationStep() {
 }
 
 function ShotCard(props: { shot: ShotDraft; index: number }) {
-  const { state, dispatch, refresh } = useWizard();
+  const { state, dispatch, refresh, onStale } = useWizard();
   const s = props.shot;
   const onServer = !!s.itemId || !!s.image?.itemId || s.id.startsWith('srv-');
   const [editing, setEditing] = useState(false);
   const ro = state.readOnly || (onServer && !editing);
-  const storedIndex = Number(s.itemId ?? s.image?.itemId ?? s.id.replace('srv-shot-', ''));
+  const ref = { index: s.itemIndex ?? s.image?.itemIndex ?? props.index, id: s.itemId ?? s.image?.itemId ?? s.id.replace('srv-shot-', '') };
+  const name = `shot ${props.index + 1}${s.image ? ` (${s.image.fileName})` : ''}`;
   const predicted = predictedPixel(state, s);
   const { busy, error, act } = useAction(null);
   const camera = robotCameraKey(state);
@@ -157,18 +158,31 @@ function ShotCard(props: { shot: ShotDraft; index: number }) {
       point_px: s.point, robot_pose: poseIn(pose), image_id: s.image ? Number(s.image.imageId) : null, camera,
       filename: s.image ? (taken ? `eval/${String(props.index + 1).padStart(2, '0')}-${s.image.fileName}` : `eval/${s.image.fileName}`) : null,
     });
-    set({ image: s.image ? { ...s.image, itemId: String(out.index) } : null, itemId: String(out.index) });
+    set({ image: s.image ? { ...s.image, itemId: String(out.id), itemIndex: out.index } : null, itemId: String(out.id), itemIndex: out.index });
     await refresh();
   });
   const remove = act(async () => {
-    if (onServer) await api.deleteShot(state.sessionId!, storedIndex);
+    try {
+      if (onServer) await api.deleteShot(state.sessionId!, ref);
+    } catch (e) {
+      if (await onStale(e, `remove ${name}`)) return;
+      throw e;
+    }
     dispatch({ type: 'removeShot', id: s.id });
     await refresh();
   });
   const saveEdit = act(async () => {
     const pose = robotPose(s.pose, `evaluation.shots[${props.index}].robot_pose`);
     if (!s.point) throw new Error('give the reference point pixel');
-    await api.patchShot(state.sessionId!, storedIndex, { point_px: s.point, robot_pose: poseIn(pose) });
+    try {
+      await api.patchShot(state.sessionId!, ref, { point_px: s.point, robot_pose: poseIn(pose) });
+    } catch (e) {
+      if (await onStale(e, `save ${name}`)) {
+        setEditing(false);
+        return;
+      }
+      throw e;
+    }
     setEditing(false);
     await refresh();
   });

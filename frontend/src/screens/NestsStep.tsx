@@ -158,7 +158,7 @@ function CertificateForm() {
 }
 
 function StereoForm() {
-  const { state, dispatch, refresh } = useWizard();
+  const { state, dispatch, refresh, onStale } = useWizard();
   const n = state.nests;
   const [active, setActive] = useState<string>(n.names[0] ?? 'r');
   const [error, setError] = useState<string | null>(null);
@@ -212,10 +212,11 @@ function StereoForm() {
                 onClick={async () => {
                   setError(null);
                   try {
-                    if (img.image.itemId) await api.deleteStereoImage(state.sessionId!, Number(img.image.itemId));
+                    if (img.image.itemId) await api.deleteStereoImage(state.sessionId!, { index: img.image.itemIndex ?? k, id: img.image.itemId });
                     dispatch({ type: 'removeStereoImage', imageId: img.image.imageId });
                     if (img.image.itemId) await refresh();
                   } catch (e) {
+                    if (await onStale(e, `remove the stereo image ${img.image.fileName}`)) return;
                     setError(e instanceof ApiError ? e.message : String(e));
                   }
                 }}
@@ -242,7 +243,7 @@ function StereoForm() {
 }
 
 function TrackerCard() {
-  const { state, dispatch, detail, refresh } = useWizard();
+  const { state, dispatch, detail, refresh, onStale } = useWizard();
   const stored = new Set((detail?.object.tracker_nests ?? []).map((r) => r.point_name));
   const [removeError, setRemoveError] = useState<string | null>(null);
   const n = state.nests;
@@ -302,9 +303,11 @@ function TrackerCard() {
               onClick={async () => {
                 setRemoveError(null);
                 try {
-                  await api.deleteTrackerNest(state.sessionId!, x);
+                  const newest = [...(detail?.object.tracker_nests ?? [])].reverse().find((r) => r.point_name === x);
+                  await api.deleteTrackerNest(state.sessionId!, x, newest?.id);
                   await refresh();
                 } catch (e) {
+                  if (await onStale(e, `remove the stored reading of nest ${x}`)) return;
                   setRemoveError(e instanceof ApiError ? e.message : String(e));
                 }
               }}

@@ -3,6 +3,7 @@
 import { createContext, useCallback, useContext, useEffect, useReducer, useState, type Dispatch, type ReactNode } from 'react';
 import { api, type SessionDetail } from '../api/service';
 import { ApiError } from '../api/client';
+import { describeChanges, isStale, staleNotice } from './changes';
 import { loadDraft, saveDraft } from './draft';
 import { fromServer, sessionReducer, type SessionAction } from './hydrate';
 import { initialState, type StepIndex, type WizardState } from './wizard';
@@ -15,6 +16,9 @@ export interface WizardCtx {
   refresh: () => Promise<SessionDetail | null>;
   loading: boolean;
   loadError: string | null;
+  /** When `e` says the tablet's view was stale (409 from the service), re-read the session and
+   * show what changed; true then (the caller stops), false for any other error. */
+  onStale: (e: unknown, action: string) => Promise<boolean>;
 }
 
 const Ctx = createContext<WizardCtx | null>(null);
@@ -64,6 +68,13 @@ export function WizardProvider(props: { sessionId: string | null; step: StepInde
     void refresh();
   }, [refresh]);
 
+  const onStale = useCallback(async (e: unknown, action: string) => {
+    if (!isStale(e)) return false;
+    const after = await refresh();
+    dispatch({ type: 'notice', notice: { kind: 'error', text: staleNotice(action, describeChanges(detail, after)) } });
+    return true;
+  }, [refresh, detail]);
+
   useEffect(() => {
     if (state.step !== step) dispatch({ type: 'goto', step });
     // eslint-disable-next-line react-hooks/exhaustive-deps
@@ -73,5 +84,5 @@ export function WizardProvider(props: { sessionId: string | null; step: StepInde
     if (!view) saveDraft(state);
   }, [state, view]);
 
-  return <Ctx.Provider value={{ state, dispatch, detail, refresh, loading, loadError }}>{props.children}</Ctx.Provider>;
+  return <Ctx.Provider value={{ state, dispatch, detail, refresh, loading, loadError, onStale }}>{props.children}</Ctx.Provider>;
 }

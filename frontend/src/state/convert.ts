@@ -3,7 +3,7 @@
 import { parseMatrix4, isRigid, type Mat4 } from '../lib/pose';
 import { idClashes, markerCount, DICTIONARY_SIZES } from '../lib/plates';
 import { parseNumber, toDeg, toMm, type LengthUnit } from '../lib/units';
-import type { CameraDraft, PlateDraft, PoseDraft, StepIndex, Vec3Text, WizardState } from './wizard';
+import { unusable, type CameraDraft, type PlateDraft, type PoseDraft, type StepIndex, type Vec3Text, type WizardState } from './wizard';
 
 export type Vec3 = [number, number, number];
 
@@ -182,8 +182,8 @@ export function stepStatus(s: WizardState, step: StepIndex): StepStatus {
     case 1:
       s.chain.links.forEach((l) => {
         const label = `${l.plates[0]}–${l.plates[1]}`;
-        if (!l.image) missing.push(`upload the chain image of ${label}`);
-        else if (l.flags.some((f) => f.code === 'missing' || f.code === 'swapped')) missing.push(`retake the chain image of ${label}`);
+        if (!l.images.length) missing.push(`upload the chain image of ${label}`);
+        else if (l.images.every(unusable)) missing.push(`retake the chain image of ${label}`);
       });
       break;
     case 2: {

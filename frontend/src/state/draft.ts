@@ -1,6 +1,6 @@
 /** Drafts in localStorage, one per session (and one for a session not yet created), so that form
  * entries survive a reload or a dropped tablet connection. */
-import { initialState, type WizardState } from './wizard';
+import { initialState, type LinkDraft, type LinkImage, type WizardState } from './wizard';
 
 const PREFIX = 'chaincal.draft.';
 export const NEW_KEY = 'new';
@@ -23,6 +23,13 @@ export function saveDraft(s: WizardState, storage: Storage = localStorage): void
   }
 }
 
+/** A link as stored by this tablet, also by an older wizard that kept one image per link. */
+function linkOfDraft(l: LinkDraft): LinkDraft {
+  if (Array.isArray(l.images)) return l;
+  const old = l as unknown as { image?: LinkImage['image'] | null; found?: LinkImage['found']; flags?: LinkImage['flags']; detected?: boolean };
+  return { plates: l.plates, camera: l.camera, images: old.image ? [{ image: old.image, found: old.found ?? [], flags: old.flags ?? [], detected: old.detected }] : [] };
+}
+
 export function loadDraft(sessionId: string | null, storage: Storage = localStorage): WizardState | null {
   try {
     const raw = storage.getItem(draftKey(sessionId));
@@ -34,7 +41,7 @@ export function loadDraft(sessionId: string | null, storage: Storage = localStor
       ...base,
       ...d,
       setup: { ...base.setup, ...d.setup },
-      chain: { ...base.chain, ...d.chain },
+      chain: { links: (d.chain?.links ?? base.chain.links).map(linkOfDraft) },
       nests: { ...base.nests, ...d.nests, stereo: { ...base.nests.stereo, ...d.nests?.stereo } },
       evaluation: { ...base.evaluation, ...d.evaluation },
       notice: null,

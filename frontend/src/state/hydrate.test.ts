@@ -46,12 +46,21 @@ describe('judgeDetections', () => {
 
 describe('fromServer', () => {
   const s = fromServer(detail);
+  it('shows every image of a link, grouped by link in the stored order', () => {
+    const [a, b] = detail.object.chain;
+    const chain = [a, { ...b, id: 901, index: 1 }, { ...a, id: 902, index: 2, filename: 'chain/03.png' }, { ...b, id: 903, index: 3, filename: 'chain/04.png' }];
+    const many = fromServer({ ...detail, object: { ...detail.object, chain } });
+    expect(many.chain.links.map((l) => l.images.map((i) => i.image.itemId))).toEqual([[String(a.id), '902'], ['901', '903']]);
+    expect(many.chain.links[0].images[1].image.itemIndex).toBe(2);
+    expect(many.chain.links[1].images[1].image.fileName).toBe('04.png');
+  });
   it('builds the wizard state of a computed session', () => {
     expect(s.sessionId).toBe(String(detail.id));
     expect(s.setup.chainOrder).toEqual(['P0', 'P1', 'P2']);
     expect(s.setup.cameras.map((c) => c.key).sort()).toEqual(['aux', 'robot']);
     expect(s.chain.links).toHaveLength(2);
-    expect(s.chain.links[0].image?.imageId).toBe(String(detail.object.chain[0].image_id));
+    expect(s.chain.links[0].images.map((i) => i.image.imageId)).toEqual([String(detail.object.chain[0].image_id)]);
+    expect(s.chain.links[0].images[0].image.itemId).toBe(String(detail.object.chain[0].id));
     expect(s.nests.names).toEqual(['r', 'g', 'b']);
     expect(s.nests.trackerUnit).toBe('mm');
     expect(Number(s.nests.tracker.r[0])).toBe(detail.object.tracker_nests.find((r) => r.point_name === 'r')!.value[0]);

@@ -138,17 +138,22 @@ export function fromServer(d: Detail): WizardState {
     return c ? { width: c.spec.width, height: c.spec.height } : {};
   };
   const auxKey = cameras.find((c) => c.role === 'aux')?.key ?? obj.chain[0]?.camera ?? 'aux';
-  const serverLinks: LinkDraft[] = obj.chain.map((l) => {
-    const j = judgeDetections(l.detection, [l.plates[0], l.plates[1]], 0.5, order.slice(1).map((p, i) => [order[i], p] as [string, string]));
-    return {
-      plates: [l.plates[0], l.plates[1]],
-      camera: l.camera,
-      image: { imageId: String(l.image_id), fileName: baseName(l.filename), itemId: String(l.index), ...camSize(l.camera) },
+  const pairs = order.slice(1).map((p, i) => [order[i], p] as [string, string]);
+  // Every stored image of a link, in the service's order (a link may have 2 or 3 images).
+  const serverLinks: LinkDraft[] = [];
+  for (const l of obj.chain) {
+    const plates: [string, string] = [l.plates[0], l.plates[1]];
+    const j = judgeDetections(l.detection, plates, 0.5, pairs);
+    const img = {
+      image: { imageId: String(l.image_id), fileName: baseName(l.filename), itemId: String(l.id), itemIndex: l.index, ...camSize(l.camera) },
       found: j.found,
       flags: j.flags.filter((f) => f.code !== 'pending'),
       detected: !!l.detection,
     };
-  });
+    const link = serverLinks.find((x) => x.plates[0] === plates[0] && x.plates[1] === plates[1]);
+    if (link) link.images.push(img);
+    else serverLinks.push({ plates, camera: l.camera, images: [img] });
+  }
   const links = linksFor(order, auxKey, serverLinks);
   const given = Object.keys(obj.nests_in_reference_plate ?? {});
   const stereoNames = Array.from(new Set((obj.nest_stereo?.images ?? []).flatMap((i) => Object.keys(i.nests_px))));
@@ -168,17 +173,18 @@ export function fromServer(d: Detail): WizardState {
   }
   const allNames = Array.from(new Set([...names, ...(given.length || stereoNames.length ? Object.keys(tracker) : [])]));
   const captures: CaptureDraft[] = d.captures.map((c) => ({
-    id: `srv-cap-${c.index}`,
-    image: { imageId: String(c.image_id), fileName: baseName(c.filename), itemId: String(c.index), ...camSize(c.camera) },
+    id: `srv-cap-${c.id}`,
+    image: { imageId: String(c.image_id), fileName: baseName(c.filename), itemId: String(c.id), itemIndex: c.index, ...camSize(c.camera) },
     plate: c.plate,
     camera: c.camera,
     pose: pose(c.robot_pose),
   }));
   const shots: ShotDraft[] = (d.evaluation?.shots ?? []).map((s) => ({
-    id: `srv-shot-${s.index}`,
-    itemId: String(s.index),
+    id: `srv-shot-${s.id}`,
+    itemId: String(s.id),
+    itemIndex: s.index,
     image: s.image_id !== null && s.image_id !== undefined
-      ? { imageId: String(s.image_id), fileName: baseName(s.filename ?? `shot ${s.index + 1}`), itemId: String(s.index), ...camSize(s.camera ?? captures[0]?.camera ?? 'robot') }
+      ? { imageId: String(s.image_id), fileName: baseName(s.filename ?? `shot ${s.index + 1}`), itemId: String(s.id), itemIndex: s.index, ...camSize(s.camera ?? captures[0]?.camera ?? 'robot') }
       : null,
     pose: pose(s.robot_pose),
     point: [s.point_px[0], s.point_px[1]],
@@ -209,7 +215,7 @@ export function fromServer(d: Detail): WizardState {
         camera: obj.nest_stereo?.camera ?? auxKey,
         reflectorOffset: str(obj.nest_stereo?.reflector_offset_mm ?? 0),
         images: (obj.nest_stereo?.images ?? []).map((i) => ({
-          image: { imageId: String(i.image_id), fileName: baseName(i.filename), itemId: String(i.index), ...camSize(i.camera ?? obj.nest_stereo?.camera ?? auxKey) },
+          image: { imageId: String(i.image_id), fileName: baseName(i.filename), itemId: String(i.id), itemIndex: i.index, ...camSize(i.camera ?? obj.nest_stereo?.camera ?? auxKey) },
           taps: Object.fromEntries(allNames.map((n) => [n, i.nests_px[n] ? [i.nests_px[n][0], i.nests_px[n][1]] as [number, number] : null])),
         })),
       },
@@ -251,10 +257,13 @@ export function mergeDraft(server: WizardState, draft: WizardState | null, step?
   const dn = draft.nests;
   const sn = server.nests;
   const useDraftNests = filled(dn.certificate) || dn.mode === 'stereo';
+  // A refusal shown on a link stays until the operator's next upload there.
+  const linkError = (l: LinkDraft) => draft.chain.links.find((d) => d.plates[0] === l.plates[0] && d.plates[1] === l.plates[1])?.error ?? null;
   return {
     ...server,
     step: step ?? draft.step,
     name: draft.name || server.name,
+    chain: { links: server.chain.links.map((l) => ({ ...l, error: linkError(l) })) },
     nests: {
       ...sn,
       mode: sn.stereo.images.length ? 'stereo' : useDraftNests ? dn.mode : sn.mode,

@@ -1,7 +1,7 @@
 import { beforeEach, describe, expect, it } from 'vitest';
 import { cameraSpec, plateSpec, robotPose, setupProblems, stepStatus, trackerMm } from './convert';
 import { adoptNewDraft, loadDraft, saveDraft } from './draft';
-import { initialState, wizardReducer, type Action, type WizardState } from './wizard';
+import { initialState, unusable, wizardReducer, type Action, type WizardState } from './wizard';
 
 function run(actions: Action[], s: WizardState = initialState()): WizardState {
   return actions.reduce(wizardReducer, s);
@@ -56,11 +56,27 @@ describe('wizard reducer', () => {
   it('keeps uploaded link results when the chain grows', () => {
     let s = wizardReducer(initialState(), { type: 'linkResult', index: 0, image: { imageId: 'i1', fileName: 'a.png' }, found: [{ plate: 'P0', corners: 54, rms_px: 0.1 }], flags: [] });
     s = wizardReducer(s, { type: 'addPlate', plate: { ...s.setup.plates[1], name: 'P2', firstId: '70' } });
-    expect(s.chain.links[0].image?.imageId).toBe('i1');
-    expect(s.chain.links[1].image).toBeNull();
+    expect(s.chain.links[0].images.map((i) => i.image.imageId)).toEqual(['i1']);
+    expect(s.chain.links[1].images).toEqual([]);
     expect(wizardReducer(s, { type: 'linkError', index: 5, error: 'x' })).toBe(s);
     s = wizardReducer(s, { type: 'linkError', index: 1, error: 'not an image' });
     expect(s.chain.links[1].error).toBe('not an image');
+  });
+
+  it('holds every image of a link: adds, replaces in place and removes one', () => {
+    const img = (id: string) => ({ imageId: `i${id}`, fileName: `${id}.png`, itemId: id });
+    let s = wizardReducer(initialState(), { type: 'linkResult', index: 0, image: img('1'), found: [], flags: [] });
+    s = wizardReducer(s, { type: 'linkResult', index: 0, image: img('2'), found: [], flags: [{ code: 'missing', message: 'P1 was not found' }] });
+    s = wizardReducer(s, { type: 'linkResult', index: 0, image: img('3'), found: [], flags: [] });
+    expect(s.chain.links[0].images.map((i) => i.image.itemId)).toEqual(['1', '2', '3']);
+    expect(s.chain.links[0].images.filter(unusable).map((i) => i.image.itemId)).toEqual(['2']);
+    s = wizardReducer(s, { type: 'linkResult', index: 0, image: img('4'), found: [], flags: [], replaces: '2' });
+    expect(s.chain.links[0].images.map((i) => i.image.itemId)).toEqual(['1', '4', '3']);
+    s = wizardReducer(s, { type: 'clearLink', index: 0, itemId: '1' });
+    expect(s.chain.links[0].images.map((i) => i.image.itemId)).toEqual(['4', '3']);
+    s = wizardReducer(s, { type: 'linkDetections', index: 0, imageId: 'i3', found: [{ plate: 'P0', corners: 9, rms_px: 0.1 }], flags: [] });
+    expect(s.chain.links[0].images[1].detected).toBe(true);
+    expect(s.chain.links[0].images[0].detected).toBe(true);
   });
 
   it('renames the nests and keeps typed readings', () => {

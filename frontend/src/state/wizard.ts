@@ -58,21 +58,38 @@ export interface ImageRef {
   fileName: string;
   width?: number;
   height?: number;
-  /** Server-side id of the item the image belongs to (chain link, capture, shot), if any. */
+  /** Stable id on the service of the item the image belongs to (chain image, capture, shot,
+   * stereo image), if it was sent; edits and removals send it as expected_id. */
   itemId?: string | null;
+  /** Position of the item in the service's list when it was read (the path of edits). */
+  itemIndex?: number;
 }
 
+export type Flag = { code: string; message: string };
+
+/** One stored (or uploading) image of a chain link with what was detected in it. */
+export interface LinkImage {
+  image: ImageRef;
+  found: PlateFound[];
+  /** Flags from the service or computed here: missing / swapped / weak, with advice. */
+  flags: Flag[];
+  /** The detections of the image have been read (or none are stored yet). */
+  detected?: boolean;
+}
+
+/** A link of the chain with every image of it (the joint adjustment and the print-scale
+ * estimation use a second or third image of a link). */
 export interface LinkDraft {
   plates: [string, string];
   camera: string;
-  image: ImageRef | null;
-  found: PlateFound[];
-  /** Flags from the service or computed here: missing / swapped / weak, with advice. */
-  flags: { code: string; message: string }[];
-  /** The detections of the image have been read (or none are stored yet). */
-  detected?: boolean;
+  images: LinkImage[];
   uploading?: boolean;
   error?: string | null;
+}
+
+/** An image that cannot link its two plates (a plate missing, or another link's image). */
+export function unusable(i: LinkImage): boolean {
+  return i.flags.some((f) => f.code === 'missing' || f.code === 'swapped');
 }
 
 export type PoseDraft =
@@ -92,8 +109,9 @@ export interface CaptureDraft {
 
 export interface ShotDraft {
   id: string;
-  /** Index of the shot on the service once added. */
+  /** Stable id of the shot on the service once added, and its position when read. */
   itemId?: string | null;
+  itemIndex?: number;
   image: ImageRef | null;
   pose: PoseDraft;
   point: [number, number] | null;
@@ -174,7 +192,7 @@ export function linksFor(order: string[], camera: string, old: LinkDraft[] = [])
   for (let i = 1; i < order.length; i++) {
     const plates: [string, string] = [order[i - 1], order[i]];
     const prev = old.find((l) => l.plates[0] === plates[0] && l.plates[1] === plates[1]);
-    out.push(prev ?? { plates, camera, image: null, found: [], flags: [] });
+    out.push(prev ?? { plates, camera, images: [] });
   }
   return out;
 }
@@ -234,11 +252,13 @@ export type Action =
   | { type: 'removePlate'; name: string }
   | { type: 'setChainOrder'; order: string[] }
   | { type: 'linkUploading'; index: number }
-  | { type: 'linkResult'; index: number; image: ImageRef; found: PlateFound[]; flags: LinkDraft['flags'] }
+  /** A stored image of the link: it replaces the image `replaces` (an itemId), else is added. */
+  | { type: 'linkResult'; index: number; image: ImageRef; found: PlateFound[]; flags: Flag[]; replaces?: string | null }
   | { type: 'linkError'; index: number; error: string }
   /** Detections read from the service for an image already stored (not an input change). */
-  | { type: 'linkDetections'; index: number; found: PlateFound[]; flags: LinkDraft['flags'] }
-  | { type: 'clearLink'; index: number }
+  | { type: 'linkDetections'; index: number; imageId: string; found: PlateFound[]; flags: Flag[] }
+  /** One image of the link removed (by its itemId). */
+  | { type: 'clearLink'; index: number; itemId: string }
   | { type: 'setNestMode'; mode: 'certificate' | 'stereo' }
   | { type: 'setNestNames'; names: string[] }
   | { type: 'setCertificate'; nest: string; value: Vec3Text }
@@ -355,13 +375,21 @@ function apply(s: WizardState, a: Action): WizardState {
     case 'linkUploading':
       return mapLink(s, a.index, (l) => ({ ...l, uploading: true, error: null }));
     case 'linkResult':
-      return mapLink(s, a.index, (l) => ({ ...l, uploading: false, error: null, image: a.image, found: a.found, flags: a.flags, detected: true }));
+      return mapLink(s, a.index, (l) => {
+        const img: LinkImage = { image: a.image, found: a.found, flags: a.flags, detected: true };
+        const at = a.replaces ? l.images.findIndex((x) => x.image.itemId === a.replaces) : -1;
+        const images = at >= 0 ? l.images.map((x, k) => (k === at ? img : x)) : [...l.images, img];
+        return { ...l, uploading: false, error: null, images };
+      });
     case 'linkDetections':
-      return mapLink(s, a.index, (l) => ({ ...l, found: a.found, flags: a.flags, detected: true }));
+      return mapLink(s, a.index, (l) => ({
+        ...l,
+        images: l.images.map((x) => (x.image.imageId === a.imageId ? { ...x, found: a.found, flags: a.flags, detected: true } : x)),
+      }));
     case 'linkError':
       return mapLink(s, a.index, (l) => ({ ...l, uploading: false, error: a.error }));
     case 'clearLink':
-      return mapLink(s, a.index, (l) => ({ ...l, image: null, found: [], flags: [], error: null, uploading: false }));
+      return mapLink(s, a.index, (l) => ({ ...l, images: l.images.filter((x) => x.image.itemId !== a.itemId), error: null, uploading: false }));
     case 'setNestMode':
       return { ...s, nests: { ...s.nests, mode: a.mode } };
     case 'setNestNames': {

@@ -19,6 +19,8 @@ from ..db import Database
 from .deps import get_dbm
 
 router = APIRouter(tags=["sessions"])
+EXPECTED = ("The item's stable id as last seen (its `id`); when the item at this index is another one "
+            "(the list changed since), the request is refused with 409 and nothing changes")
 ERR = {404: {"model": s.ErrorBody}, 409: {"model": s.ErrorBody}, 422: {"model": s.ErrorBody}}
 
 
@@ -82,8 +84,9 @@ def add_chain_link(session_id: int, body: s.ChainLinkIn, dbm: Database = Depends
 
 
 @router.delete("/sessions/{session_id}/chain/{index}", status_code=204, responses=ERR)
-def delete_chain_link(session_id: int, index: int, dbm: Database = Depends(get_dbm)) -> Response:
-    store.delete_chain_link(dbm, session_id, index)
+def delete_chain_link(session_id: int, index: int, expected_id: int | None = Query(None, description=EXPECTED),
+                      dbm: Database = Depends(get_dbm)) -> Response:
+    store.delete_chain_link(dbm, session_id, index, expected_id)
     return Response(status_code=204)
 
 
@@ -109,8 +112,9 @@ def add_stereo_image(session_id: int, body: s.StereoImageIn,
 
 
 @router.delete("/sessions/{session_id}/nest-stereo/images/{index}", status_code=204, responses=ERR)
-def delete_stereo_image(session_id: int, index: int, dbm: Database = Depends(get_dbm)) -> Response:
-    store.delete_stereo_image(dbm, session_id, index)
+def delete_stereo_image(session_id: int, index: int, expected_id: int | None = Query(None, description=EXPECTED),
+                        dbm: Database = Depends(get_dbm)) -> Response:
+    store.delete_stereo_image(dbm, session_id, index, expected_id)
     return Response(status_code=204)
 
 
@@ -125,8 +129,10 @@ def add_tracker_nests(session_id: int, body: s.TrackerNestsIn,
 
 @router.delete("/sessions/{session_id}/tracker/nests/{name}", status_code=204, responses=ERR,
                summary="Remove the tracker readings of one nest (add a new one with POST .../tracker/nests)")
-def delete_tracker_nest(session_id: int, name: s.Name, dbm: Database = Depends(get_dbm)) -> Response:
-    store.delete_tracker_nest(dbm, session_id, name)
+def delete_tracker_nest(session_id: int, name: s.Name, expected_id: int | None = Query(None, description=(
+        "The id of the nest's newest reading as last seen; 409 when it was entered again or removed since")),
+                        dbm: Database = Depends(get_dbm)) -> Response:
+    store.delete_tracker_nest(dbm, session_id, name, expected_id)
     return Response(status_code=204)
 
 
@@ -148,15 +154,16 @@ def add_capture(session_id: int, body: s.CaptureIn, dbm: Database = Depends(get_
 
 @router.patch("/sessions/{session_id}/captures/{index}", response_model=s.CaptureOut, responses=ERR,
               summary="Correct the robot pose of a stored capture")
-def patch_capture(session_id: int, index: int, body: s.CapturePatch,
+def patch_capture(session_id: int, index: int, body: s.CapturePatch, expected_id: int | None = Query(None, description=EXPECTED),
                   dbm: Database = Depends(get_dbm)) -> s.CaptureOut:
-    store.set_capture_pose(dbm, session_id, index, body)
+    store.set_capture_pose(dbm, session_id, index, body, expected_id)
     return _detail(dbm, session_id).captures[index]
 
 
 @router.delete("/sessions/{session_id}/captures/{index}", status_code=204, responses=ERR)
-def delete_capture(session_id: int, index: int, dbm: Database = Depends(get_dbm)) -> Response:
-    store.delete_capture(dbm, session_id, index)
+def delete_capture(session_id: int, index: int, expected_id: int | None = Query(None, description=EXPECTED),
+                   dbm: Database = Depends(get_dbm)) -> Response:
+    store.delete_capture(dbm, session_id, index, expected_id)
     return Response(status_code=204)
 
 
@@ -181,20 +188,22 @@ def put_evaluation(session_id: int, body: s.ReferencePointIn,
 @router.post("/sessions/{session_id}/evaluation/shots", status_code=201, response_model=s.ShotOut,
              responses=ERR, summary="Add an evaluation shot: reference point pixel and robot pose")
 def add_shot(session_id: int, body: s.ShotIn, dbm: Database = Depends(get_dbm)) -> s.ShotOut:
-    index = store.add_shot(dbm, session_id, body)
-    return _detail(dbm, session_id).evaluation.shots[index]
+    row_id = store.add_shot(dbm, session_id, body)
+    return next(x for x in _detail(dbm, session_id).evaluation.shots if x.id == row_id)
 
 
 @router.patch("/sessions/{session_id}/evaluation/shots/{index}", response_model=s.ShotOut, responses=ERR,
               summary="Correct a stored shot: the reference point's pixel and/or the robot pose")
-def patch_shot(session_id: int, index: int, body: s.ShotPatch, dbm: Database = Depends(get_dbm)) -> s.ShotOut:
-    store.patch_shot(dbm, session_id, index, body)
+def patch_shot(session_id: int, index: int, body: s.ShotPatch, expected_id: int | None = Query(None, description=EXPECTED),
+               dbm: Database = Depends(get_dbm)) -> s.ShotOut:
+    store.patch_shot(dbm, session_id, index, body, expected_id)
     return _detail(dbm, session_id).evaluation.shots[index]
 
 
 @router.delete("/sessions/{session_id}/evaluation/shots/{index}", status_code=204, responses=ERR)
-def delete_shot(session_id: int, index: int, dbm: Database = Depends(get_dbm)) -> Response:
-    store.delete_shot(dbm, session_id, index)
+def delete_shot(session_id: int, index: int, expected_id: int | None = Query(None, description=EXPECTED),
+                dbm: Database = Depends(get_dbm)) -> Response:
+    store.delete_shot(dbm, session_id, index, expected_id)
     return Response(status_code=204)
 
 

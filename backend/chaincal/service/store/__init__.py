@@ -22,12 +22,14 @@ from .common import (  # noqa: F401
     is_finalised,
     latest_by_name,
     load_session,
+    load_session_for_write,
     object_frozen,
     object_plates,
     plate_row,
     robot_row,
     session_cameras,
     store_image,
+    stored_item,
     to_mm,
 )
 from .assemble import (  # noqa: F401
@@ -78,6 +80,7 @@ from .inputs import (  # noqa: F401
     prepare_capture,
     prepare_chain_link,
     prepare_stereo_image,
+    replaced_link,
     set_nest_stereo,
     set_nests,
     set_reference_point,

@@ -177,6 +177,56 @@ def load_session(db: Session, session_id: int) -> m.CalibrationSession:
     return row
 
 
+def load_session_for_write(db: Session, session_id: int) -> m.CalibrationSession:
+    """:func:`load_session` inside a write transaction, with the session's and its calibration
+    object's rows locked first (``SELECT ... FOR UPDATE`` on PostgreSQL; SQLite's ``BEGIN
+    IMMEDIATE`` already serialises writers). Two concurrent edits of one session (or of one
+    object shared by sessions) then run one after the other, each seeing what the other wrote,
+    so a delete or an edit addressed by a stable id is applied once and the other answers 409
+    on both stores."""
+    obj_id = db.scalar(select(m.CalibrationSession.object_id)
+                       .where(m.CalibrationSession.id == session_id).with_for_update())
+    if obj_id is None:
+        raise NotFound(f"no session with id {session_id}", field="session_id")
+    db.execute(select(m.CalibrationObject.id).where(m.CalibrationObject.id == obj_id).with_for_update())
+    return load_session(db, session_id)
+
+
+def stored_item(rows: list, index: int, expected_id: int | None, what: str):
+    """The item at ``index`` of a positioned list (chain images, captures, shots, stereo images).
+
+    Parameters
+    ----------
+    rows : the list in its stored order.
+    index : 0-based position the client addressed.
+    expected_id : the item's stable id as the client saw it; when given and the item at
+        ``index`` is another one (the list changed since the client read it), the request is
+        refused with 409 and the item is not touched.
+    what : the item's name in messages ("capture").
+
+    Raises
+    ------
+    NotFound
+        No item at ``index`` (without ``expected_id``).
+    Conflict
+        ``expected_id`` is no longer stored, or is now at another position.
+    """
+    if expected_id is not None:
+        pos = next((k for k, r in enumerate(rows) if r.id == expected_id), None)
+        now = [{"index": k, "id": r.id, "filename": getattr(r, "filename", None)} for k, r in enumerate(rows)]
+        if pos is None:
+            raise Conflict(f"the {what} you chose (number {index + 1}) is no longer stored: it was removed "
+                           f"or replaced by another change since you loaded the list. Reload the session and "
+                           f"check the {what}s before trying again", field="expected_id", current=now)
+        if pos != index:
+            raise Conflict(f"the {what} you chose as number {index + 1} is now number {pos + 1}: the list "
+                           f"changed since you loaded it. Reload the session and try again",
+                           field="expected_id", current=now)
+    if not 0 <= index < len(rows):
+        raise NotFound(f"no {what} with index {index}; there are {len(rows)}", field="index")
+    return rows[index]
+
+
 def is_finalised(db: Session, session_id: int) -> bool:
     return db.get(m.Finalisation, session_id) is not None
 

@@ -15,7 +15,8 @@ from .. import schemas as s
 from ..db import Database
 from ..errors import Conflict, Invalid, NotFound
 from ..images import EXTENSIONS, decoded_cache, inspect_image
-from .common import add_reading, check_filename, ensure_editable, get_or_404, load_session, object_plates, session_cameras, store_image, to_mm
+from .common import (add_reading, check_filename, ensure_editable, get_or_404, load_session,
+                     load_session_for_write, object_plates, session_cameras, store_image, stored_item, to_mm)
 
 
 
@@ -101,38 +102,63 @@ def prepare_chain_link(dbm: Database, session_id: int, body: s.ChainLinkIn):
 
 
 def add_chain_link(dbm: Database, session_id: int, body: s.ChainLinkIn) -> int:
-    """Append a chain image to the session's calibration object; returns its index."""
+    """Add a chain image to the session's calibration object; returns its stable id.
+
+    With ``body.replaces`` (the id of a stored chain image) the new image takes the old one's
+    place and the old one is removed in the same transaction: a refused replacement leaves the
+    stored image as it was (409 when the replaced image is no longer stored).
+    """
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess, object_edit=True)
         img = _image_for(db, body.image_id, "image_id")
         _ensure_object_camera(db, sess, body.camera)
-        pos = len(sess.object.chain)
-        db.add(m.ChainLink(object_id=sess.object_id, position=pos, image_id=img.id,
-                           filename=_filename(body.filename, "chain", img, "filename"),
-                           camera_key=body.camera, plate_from=body.plates[0], plate_to=body.plates[1]))
-        return pos
+        rows = list(sess.object.chain)
+        old = replaced_link(rows, body.replaces)
+        pos = old.position if old is not None else len(rows)
+        if old is not None:
+            sess.object.chain.remove(old)
+            db.flush()
+        row = m.ChainLink(object_id=sess.object_id, position=pos, image_id=img.id,
+                          filename=_filename(body.filename, "chain", img, "filename"),
+                          camera_key=body.camera, plate_from=body.plates[0], plate_to=body.plates[1])
+        db.add(row)
+        db.flush()
+        return row.id
 
 
-def _delete_positioned(rows: list, index: int, field: str, what: str, owner) -> None:
-    gone = _positioned(rows, index, what, field)
+def replaced_link(rows: list, replaces: int | None):
+    """The stored chain image ``replaces`` names (None without one; 409 when it is gone)."""
+    if replaces is None:
+        return None
+    old = next((r for r in rows if r.id == replaces), None)
+    if old is None:
+        raise Conflict(f"the chain image to replace (id {replaces}) is no longer stored: it was removed or "
+                       "replaced by another change. Reload the session; nothing was changed",
+                       field="replaces")
+    return old
+
+
+def _delete_positioned(rows: list, index: int, field: str, what: str, owner,
+                       expected_id: int | None = None) -> None:
+    gone = stored_item(rows, index, expected_id, what)
     owner.remove(gone)
     for k, r in enumerate(x for x in rows if x is not gone):
         r.position = k
 
 
-def delete_chain_link(dbm: Database, session_id: int, index: int) -> None:
+def delete_chain_link(dbm: Database, session_id: int, index: int, expected_id: int | None = None) -> None:
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess, object_edit=True)
         rows = list(sess.object.chain)
-        _delete_positioned(rows, index, "index", "chain image", sess.object.chain)
+        _delete_positioned(rows, index, "index", "chain image", sess.object.chain, expected_id)
 
 
 def set_nests(dbm: Database, session_id: int, body: s.NestsIn) -> None:
     """Set the nest centres in the reference plate (replaces any nest stereo)."""
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess, object_edit=True)
         obj = sess.object
         obj.nests.clear()
@@ -148,7 +174,7 @@ def set_nests(dbm: Database, session_id: int, body: s.NestsIn) -> None:
 def set_nest_stereo(dbm: Database, session_id: int, body: s.NestStereoIn) -> None:
     """Measure the nests by stereo with this camera and reflector offset (keeps stereo images)."""
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess, object_edit=True)
         _camera_for(sess, body.camera, "camera")
         obj = sess.object
@@ -175,44 +201,54 @@ def prepare_stereo_image(dbm: Database, session_id: int, body: s.StereoImageIn):
 
 def add_stereo_image(dbm: Database, session_id: int, body: s.StereoImageIn) -> int:
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess, object_edit=True)
         img = _image_for(db, body.image_id, "image_id")
         if body.camera:
             _ensure_object_camera(db, sess, body.camera)
         pos = len(sess.object.stereo_images)
-        db.add(m.StereoImage(object_id=sess.object_id, position=pos, image_id=img.id,
-                             filename=_filename(body.filename, "nests", img, "filename"),
-                             camera_key=body.camera, nests_px={k: list(v) for k, v in body.nests_px.items()}))
-        return pos
+        row = m.StereoImage(object_id=sess.object_id, position=pos, image_id=img.id,
+                            filename=_filename(body.filename, "nests", img, "filename"),
+                            camera_key=body.camera, nests_px={k: list(v) for k, v in body.nests_px.items()})
+        db.add(row)
+        db.flush()
+        return row.id
 
 
-def delete_stereo_image(dbm: Database, session_id: int, index: int) -> None:
+def delete_stereo_image(dbm: Database, session_id: int, index: int, expected_id: int | None = None) -> None:
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess, object_edit=True)
         rows = list(sess.object.stereo_images)
-        _delete_positioned(rows, index, "index", "stereo image", sess.object.stereo_images)
+        _delete_positioned(rows, index, "index", "stereo image", sess.object.stereo_images, expected_id)
 
 
 def add_tracker_nests(dbm: Database, session_id: int, body: s.TrackerNestsIn) -> list[int]:
     """Store tracker readings of nests (the newest reading per nest name counts)."""
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess, object_edit=True)
         return [add_reading(db, role="nest", point_name=r.point_name, value=r.value, units=r.units,
                             measured_at=r.measured_at, object_id=sess.object_id).id
                 for r in body.readings]
 
 
-def delete_tracker_nest(dbm: Database, session_id: int, name: str) -> int:
+def delete_tracker_nest(dbm: Database, session_id: int, name: str, expected_id: int | None = None) -> int:
     """Remove every tracker reading of one nest from the session's object (404 when it has none);
-    a new reading is added with POST .../tracker/nests. Returns how many rows were removed."""
+    a new reading is added with POST .../tracker/nests. Returns how many rows were removed.
+
+    ``expected_id``: the id of the nest's newest reading as the client saw it; 409 (nothing
+    removed) when the nest has been entered again since, or its readings are already gone."""
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess, object_edit=True)
         nests = [r for r in sess.object.readings if r.role == "nest"]
         rows = [r for r in nests if r.point_name == name]
+        if expected_id is not None and (not rows or rows[-1].id != expected_id):
+            raise Conflict(f"the tracker reading of nest {name!r} you saw is no longer the stored one: "
+                           + ("it was removed by another change" if not rows else "it was entered again since")
+                           + ". Reload the session and check the readings", field="expected_id",
+                           current=rows[-1].id if rows else None)
         if not rows:
             raise NotFound(f"no tracker reading of nest {name!r}; the object has readings of "
                            f"{sorted({r.point_name for r in nests}) or 'no nest'}", field="name")
@@ -236,30 +272,26 @@ def prepare_capture(dbm: Database, session_id: int, body: s.CaptureIn):
 
 def add_capture(dbm: Database, session_id: int, body: s.CaptureIn) -> int:
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess)
         img = _image_for(db, body.image_id, "image_id")
         pose = _pose_doc(body.robot_pose, "robot_pose")
         pos = len(sess.captures)
         rid = _pose_reading(db, sess, body.robot_pose, "capture", f"capture {pos + 1} reflector")
-        db.add(m.CaptureRow(session_id=sess.id, position=pos, image_id=img.id,
-                            filename=_filename(body.filename, "robot", img, "filename"),
-                            camera_key=body.camera, plate_key=body.plate, robot_pose=pose, reading_id=rid))
-        return pos
+        row = m.CaptureRow(session_id=sess.id, position=pos, image_id=img.id,
+                           filename=_filename(body.filename, "robot", img, "filename"),
+                           camera_key=body.camera, plate_key=body.plate, robot_pose=pose, reading_id=rid)
+        db.add(row)
+        db.flush()
+        return row.id
 
 
-def delete_capture(dbm: Database, session_id: int, index: int) -> None:
+def delete_capture(dbm: Database, session_id: int, index: int, expected_id: int | None = None) -> None:
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess)
         rows = list(sess.captures)
-        _delete_positioned(rows, index, "index", "capture", sess.captures)
-
-
-def _positioned(rows: list, index: int, what: str, field: str = "index"):
-    if not 0 <= index < len(rows):
-        raise NotFound(f"no {what} with index {index}; there are {len(rows)}", field=field)
-    return rows[index]
+        _delete_positioned(rows, index, "index", "capture", sess.captures, expected_id)
 
 
 def _pose_reading(db: Session, sess: m.CalibrationSession, p: s.PoseIn, role: str, name: str) -> int | None:
@@ -269,22 +301,24 @@ def _pose_reading(db: Session, sess: m.CalibrationSession, p: s.PoseIn, role: st
                        measured_at=p.measured_at, session_id=sess.id).id
 
 
-def set_capture_pose(dbm: Database, session_id: int, index: int, body: s.CapturePatch) -> None:
+def set_capture_pose(dbm: Database, session_id: int, index: int, body: s.CapturePatch,
+                     expected_id: int | None = None) -> None:
     """Replace the robot pose of a stored capture (a new tracker reading row; the old one stays)."""
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess)
-        row = _positioned(list(sess.captures), index, "capture")
+        row = stored_item(list(sess.captures), index, expected_id, "capture")
         row.robot_pose = _pose_doc(body.robot_pose, "robot_pose")
         row.reading_id = _pose_reading(db, sess, body.robot_pose, "capture", f"capture {index + 1} reflector")
 
 
-def patch_shot(dbm: Database, session_id: int, index: int, body: s.ShotPatch) -> None:
+def patch_shot(dbm: Database, session_id: int, index: int, body: s.ShotPatch,
+               expected_id: int | None = None) -> None:
     """Correct a stored shot's reference-point pixel and/or robot pose."""
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess)
-        row = _positioned(list(sess.evaluation.shots) if sess.evaluation else [], index, "shot")
+        row = stored_item(list(sess.evaluation.shots) if sess.evaluation else [], index, expected_id, "shot")
         if body.point_px is not None:
             row.point_px = list(body.point_px)
         if body.robot_pose is not None:
@@ -294,7 +328,7 @@ def patch_shot(dbm: Database, session_id: int, index: int, body: s.ShotPatch) ->
 
 def set_reference_point(dbm: Database, session_id: int, body: s.ReferencePointIn) -> None:
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess)
         r = add_reading(db, role="reference_point", point_name=body.point_name, value=body.value,
                         units=body.units, measured_at=body.measured_at, session_id=sess.id)
@@ -306,7 +340,7 @@ def set_reference_point(dbm: Database, session_id: int, body: s.ReferencePointIn
 
 def add_shot(dbm: Database, session_id: int, body: s.ShotIn) -> int:
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess)
         pose = _pose_doc(body.robot_pose, "robot_pose")
         img = fname = None
@@ -324,23 +358,25 @@ def add_shot(dbm: Database, session_id: int, body: s.ShotIn) -> int:
         ev = sess.evaluation
         pos = len(ev.shots)
         rid = _pose_reading(db, sess, body.robot_pose, "shot", f"shot {pos + 1} reflector")
-        ev.shots.append(m.ShotRow(position=pos, point_px=list(body.point_px), robot_pose=pose,
-                                  image_id=img.id if img else None, filename=fname,
-                                  camera_key=body.camera, reading_id=rid))
-        return pos
+        row = m.ShotRow(position=pos, point_px=list(body.point_px), robot_pose=pose,
+                        image_id=img.id if img else None, filename=fname, camera_key=body.camera, reading_id=rid)
+        ev.shots.append(row)
+        db.flush()
+        return row.id
 
 
-def delete_shot(dbm: Database, session_id: int, index: int) -> None:
+def delete_shot(dbm: Database, session_id: int, index: int, expected_id: int | None = None) -> None:
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess)
         rows = list(sess.evaluation.shots) if sess.evaluation else []
-        _delete_positioned(rows, index, "index", "shot", sess.evaluation.shots if sess.evaluation else [])
+        _delete_positioned(rows, index, "index", "shot", sess.evaluation.shots if sess.evaluation else [],
+                           expected_id)
 
 
 def add_heading_reading(dbm: Database, session_id: int, body: s.HeadingReadingIn) -> int:
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess)
         return add_reading(db, role="heading", point_name=body.point_name, value=body.reflector_tcs,
                            units=body.units, imu_yaw_deg=body.imu_yaw_deg, measured_at=body.measured_at,

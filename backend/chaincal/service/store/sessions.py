@@ -11,7 +11,7 @@ from .. import models as m
 from .. import schemas as s
 from ..db import Database
 from ..errors import Conflict, Invalid
-from .common import camera_row, ensure_editable, get_or_404, is_finalised, load_session, plate_row, robot_row, to_mm
+from .common import camera_row, ensure_editable, get_or_404, is_finalised, load_session, load_session_for_write, plate_row, robot_row, to_mm
 
 
 
@@ -48,7 +48,7 @@ def create_session(dbm: Database, body: s.SessionCreate) -> int:
 
 def update_session(dbm: Database, session_id: int, body: s.SessionPatch) -> None:
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess)
         if "name" in body.model_fields_set:
             sess.name = body.name
@@ -59,7 +59,7 @@ def update_session(dbm: Database, session_id: int, body: s.SessionPatch) -> None
 def add_camera(dbm: Database, session_id: int, key: str, spec: s.CameraSpec | s.CameraRef) -> None:
     """Add or replace a camera of the session (not one the calibration object already uses)."""
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess)
         cam = (get_or_404(db, m.Camera, spec.camera_id, "camera_id", "camera")
                if isinstance(spec, s.CameraRef) else camera_row(db, key, spec))
@@ -141,7 +141,7 @@ def revise_session(dbm: Database, session_id: int) -> int:
 def finalise_session(dbm: Database, session_id: int, body: s.FinaliseIn) -> None:
     """Mark a session immutable with an accepted result (default: its latest)."""
     with dbm.write() as db:
-        sess = load_session(db, session_id)
+        sess = load_session_for_write(db, session_id)
         if is_finalised(db, sess.id):
             raise Conflict(f"session {session_id} is already finalised", field="session_id")
         if body.result_id is not None:
