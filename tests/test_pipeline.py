@@ -269,3 +269,52 @@ def test_robot_pose_given_whole_equals_reflector_and_yaw():
     from chaincal.errors import BundleError
     with pytest.raises(BundleError, match=r"captures\[0\]\.robot_pose: H_tcs_rcs must be a 4x4 rigid transform"):
         parse_session(doc)
+
+
+def _with_bad_extra_image(n: int, seed: int, keep_good: bool):
+    """A synthetic chain whose link 1 has a second image that shows only P1 (P0 out of view);
+    without ``keep_good`` link 1's first image lacks P0 too."""
+    from chaincal.bundle import ImageSource
+
+    bundle, dets, truth = make_synthetic(n, seed=seed)
+    doc = truth["doc"]
+    first = doc["chain"][0]["image"]
+    doc["chain"].insert(1, {"image": "chain/extra.png", "camera": "aux", "plates": ["P0", "P1"]})
+    dets.cache["chain/extra.png"] = {"P1": dets.cache[first]["P1"]}
+    if not keep_good:
+        dets.cache[first] = {"P1": dets.cache[first]["P1"]}
+    b2 = Bundle.model_validate(doc)
+    dets.bundle = b2
+    dets.images = ImageSource.from_dict({k: k.encode() for k in dets.cache})
+    return b2, dets, truth
+
+
+def test_redundant_bad_chain_image_is_left_out_with_a_warning():
+    b2, dets, truth = _with_bad_extra_image(2, 21, keep_good=True)
+    r = run_pipeline(b2, dets.images, detections=dets)
+    dt, dr = pose_difference(np.array(r["H_ccs_rcs"]), truth["H_ccs_rcs"])
+    assert dt < 1e-6 and dr < 1e-7
+    co = r["calibration_object"]
+    assert [l["image"] for l in co["links"]] == ["chain/01.png", "chain/02.png"]
+    assert [l["index"] for l in co["links"]] == [0, 2]  # positions in the bundle's chain
+    assert [x["image"] for x in co["left_out"]] == ["chain/extra.png"]
+    warn = [c for c in r["checks"] if c["id"] == "chain.images"]
+    assert len(warn) == 1 and warn[0]["status"] == "warn" and warn[0]["field"] == "chain[1]"
+    assert "chain image chain/extra.png (P0 -> P1) was left out: plate P0 not found" in warn[0]["message"]
+
+
+def test_chain_images_check_passes_on_clean_data():
+    bundle, dets, truth = make_synthetic(2, seed=22)
+    r = run_pipeline(bundle, dets.images, detections=dets)
+    c = [c for c in r["checks"] if c["id"] == "chain.images"]
+    assert [(x["status"], x["message"]) for x in c] == [("pass", "every chain image (2) links its two plates")]
+    assert r["calibration_object"]["left_out"] == []
+
+
+def test_a_link_without_a_usable_image_stops_the_run():
+    from chaincal.errors import DetectionError
+
+    b2, dets, truth = _with_bad_extra_image(2, 23, keep_good=False)
+    with pytest.raises(DetectionError, match="plate P0 not found") as e:
+        run_pipeline(b2, dets.images, detections=dets)
+    assert e.value.file == "chain/01.png"

@@ -256,3 +256,20 @@ def test_deterministic_and_images_per_link(tmp_path):
 def test_unknown_scene(tmp_path):
     with pytest.raises(ValueError):
         simulate_scene("C", 1, tmp_path)
+
+
+def test_chain_images_show_both_plates_usably(tmp_path):
+    """Every chain image the simulator writes gives a usable pose of both plates of its link
+    (Scene A seed 1 at scale 0.25 with 2 images per link first drew a view of link 1 in which P0
+    showed 1 corner)."""
+    from chaincal.bundle import load_bundle
+
+    simulate_scene("A", 1, tmp_path, scale=0.25, captures=1, images_per_link=2)
+    b = load_bundle(tmp_path).bundle
+    assert len(b.chain) == 4
+    cam = b.cameras["aux"].model_obj()
+    for c in b.chain:
+        img = cv2.imread(str(tmp_path / c.image), cv2.IMREAD_GRAYSCALE)
+        dets = detect_plates(img, {p: b.plates[p] for p in c.plates})
+        for p in c.plates:
+            assert estimate_pose(dets[p], cam, c.image).n >= 6, (c.image, p)

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import __version__
 from .bundle import Bundle, ImageSource, sha256
-from .checks import CheckSettings
+from .checks import Check, CheckSettings
 from .conventions import pose_conventions
 from .errors import ConsistencyError, DetectionError, GeometryError
 from .geometry import (CameraModel, Registration, check_not_collinear, inv_H, mean_pose,
@@ -183,19 +183,63 @@ def plate_poses_in_image(dets: dict[str, PlateDetection], image_name: str, wante
     return out
 
 
+@dataclass
+class LeftOut:
+    """A chain image the run left out: a plate of it has no usable pose, and its link has
+    another image that does."""
+
+    index: int
+    image: str
+    plates: tuple[str, str]
+    reason: str
+
+    def check(self) -> Check:
+        return Check("chain.images", "warn",
+                     f"chain image {self.image} ({self.plates[0]} -> {self.plates[1]}) was left out: "
+                     f"{self.reason}. The link's other image(s) were used; retake or remove this one",
+                     f"chain[{self.index}]")
+
+
 def compute_links(bundle: Bundle, dets: DetectionCache, settings: PipelineSettings,
-                  progress: Progress | None = None) -> list[Link]:
-    """``H_pi_pim1 = inv(H_ai_pi) @ H_ai_pim1`` for every chain image."""
-    links = []
+                  progress: Progress | None = None, left_out: list[LeftOut] | None = None) -> list[Link]:
+    """``H_pi_pim1 = inv(H_ai_pi) @ H_ai_pim1`` for every usable chain image.
+
+    An image in which a plate of its link has no usable pose is left out (appended to
+    ``left_out``) when another image of the same pair of plates is usable; a pair without any
+    usable image stops the run with that image's error.
+
+    Raises
+    ------
+    DetectionError
+        Every image of a pair of plates lacks one of its plates (the first such image named).
+    """
+    links, failed = [], []
     for i, c in enumerate(bundle.chain):
         if progress:
             progress(i / max(len(bundle.chain), 1), f"chain image {i + 1}/{len(bundle.chain)}: {c.image}")
         cam = bundle.cameras[c.camera].model_obj()
-        poses = plate_poses_in_image(dets.get(c.image), c.image, c.plates, cam, settings.pose_limits, c.camera)
+        try:
+            poses = plate_poses_in_image(dets.get(c.image), c.image, c.plates, cam, settings.pose_limits, c.camera)
+        except DetectionError as e:
+            failed.append((i, c, e))
+            continue
         frm, to = c.plates
         H_to_from = inv_H(poses[to].H_cam_plate) @ poses[frm].H_cam_plate
         links.append(Link(i, c.image, c.camera, frm, to, H_to_from, poses))
+    usable = {frozenset((l.frm, l.to)) for l in links}
+    for i, c, e in failed:
+        if frozenset(c.plates) not in usable:
+            raise e
+        if left_out is not None:
+            left_out.append(LeftOut(i, c.image, (c.plates[0], c.plates[1]), e.message))
     return links
+
+
+def chain_images_check(left_out: Sequence[LeftOut], n_images: int) -> list[Check]:
+    """``chain.images``: a warning per image left out, else a pass."""
+    if left_out:
+        return [x.check() for x in left_out]
+    return [Check("chain.images", "pass", f"every chain image ({n_images}) links its two plates")]
 
 
 def chain_path(links: Iterable[Link], start: str, goal: str) -> list[str]:
@@ -482,7 +526,9 @@ def run_pipeline(bundle: Bundle, images: ImageSource, progress: Progress | None 
     names = bundle.image_names()
     dets.prefetch(names, lambda f, m: report(0.3 * f, m))
 
-    links = compute_links(bundle, dets, settings, lambda f, m: report(0.3 + 0.3 * f, m))
+    left_out: list[LeftOut] = []
+    links = compute_links(bundle, dets, settings, lambda f, m: report(0.3 + 0.3 * f, m), left_out)
+    warnings += [f"chain image {x.image} was left out: {x.reason}" for x in left_out]
     for l in links:
         for p, pp in l.poses.items():
             if pp.rms_px > settings.link_rms_warn_px:
@@ -515,6 +561,8 @@ def run_pipeline(bundle: Bundle, images: ImageSource, progress: Progress | None 
             "reference_plate": ref, "observed_plate": observed, "path": path, "n_links": len(path) - 1,
             "H_pn_p0": chain_transform(links, path).tolist(), "H_p0_tcs": reg.H_p0_tcs.tolist(),
             "links": [l.to_dict() for l in links],
+            "left_out": [{"index": x.index, "image": x.image, "plates": list(x.plates), "reason": x.reason}
+                         for x in left_out],
             "nests_p0_mm": {k: v.tolist() for k, v in reg.nests_p0.items()},
             "nest_stereo": reg.stereo_report,
             "registration": reg.to_dict(settings.registration_tolerance_mm, ref),
@@ -531,6 +579,7 @@ def run_pipeline(bundle: Bundle, images: ImageSource, progress: Progress | None 
     poses = [(f"chain[{l.index}]", f"chain image {l.image}", pp) for l in links for pp in l.poses.values()]
     poses += [(f"captures[{i}].image", f"robot capture {c['image']}", pp)
               for i, (c, pp) in enumerate(zip(captures, capture_poses))]
-    finish_result(result, bundle, settings, heading, poses, reg, report)
+    finish_result(result, bundle, settings, heading, poses, reg, report,
+                  chain_images_check(left_out, len(bundle.chain)))
     report(1.0, "done")
     return result

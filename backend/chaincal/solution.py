@@ -11,7 +11,7 @@ non-finite number by null.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -155,7 +155,7 @@ def sanitize(doc: Any, path: str = "", found: list[str] | None = None) -> Any:
 
 
 def finish_result(result: dict, bundle: Bundle, settings, heading, poses: list, reg,
-                  report: Callable[[float, str], None]) -> dict:
+                  report: Callable[[float, str], None], extra_checks: Sequence[ck.Check] = ()) -> dict:
     """Complete a sequential result in place: adjustment, solution, evaluation, checks, no NaN.
 
     Parameters
@@ -165,6 +165,7 @@ def finish_result(result: dict, bundle: Bundle, settings, heading, poses: list, 
     heading : the heading alignment or None.
     poses : (field, description, PlatePose) of every plate pose (chain images, captures).
     reg : the tracker registration (``nests_p0``, ``H_p0_tcs``, ``reg``, ``names``).
+    extra_checks : checks of earlier stages (``chain.images``), listed after the plate poses'.
     """
     cs = settings.checks
     adjusted = None
@@ -180,6 +181,7 @@ def finish_result(result: dict, bundle: Bundle, settings, heading, poses: list, 
                                          settings.nest_distance_tolerance_mm))
     checks.append(ck.registration_check(reg.reg.norms, reg.names, settings.registration_tolerance_mm))
     checks += ck.pose_checks(poses, settings.link_rms_warn_px, cs.small_plate_corners, settings.pose_limits.ippe_ratio)
+    checks += list(extra_checks)
     checks += ck.tracker_range_checks(ck.tracker_readings(bundle), cs.tracker_range_mm)
     readings = [c.robot_pose for c in bundle.captures]
     checks += ck.lever_arm_checks(result["captures"], reg.H_p0_tcs, bundle.robot.reflector_rcs, readings,

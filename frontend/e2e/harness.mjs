@@ -84,11 +84,11 @@ export async function launchBrowser() {
 }
 
 /** Render a simulated bundle with chaincal.simulate (scale 0.25 keeps it quick). */
-export function simulate(outDir, { scene = 'A', seed = 1, scale = 0.25, captures = 1, shots = 0, shotImages = true, nestStereo = false } = {}) {
+export function simulate(outDir, { scene = 'A', seed = 1, scale = 0.25, captures = 1, shots = 0, shotImages = true, nestStereo = false, imagesPerLink = 1 } = {}) {
   const py = (b) => (b ? 'True' : 'False');
   const code = `
 from chaincal.simulate import simulate_scene
-simulate_scene(${JSON.stringify(scene)}, ${seed}, ${JSON.stringify(outDir)}, scale=${scale}, captures=${captures}, shots=${shots}${shots ? `, shot_images=${py(shotImages)}` : ''}, nest_stereo=${py(nestStereo)})
+simulate_scene(${JSON.stringify(scene)}, ${seed}, ${JSON.stringify(outDir)}, scale=${scale}, captures=${captures}, shots=${shots}${shots ? `, shot_images=${py(shotImages)}` : ''}, nest_stereo=${py(nestStereo)}, images_per_link=${imagesPerLink})
 `;
   execFileSync(PYTHON, ['-c', code], { cwd: ROOT, stdio: 'inherit' });
 }

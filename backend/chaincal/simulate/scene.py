@@ -105,9 +105,8 @@ def _chain_images(st: _Setup, scene: str, images_per_link: int) -> tuple[list, l
     for i, (a, b) in enumerate(zip(plates[:-1], plates[1:])):
         for _ in range(max(1, int(images_per_link))):
             k_img += 1
-            H_w_acs = _sample_chain_camera(st.cam_aux, a, b, plates, sides[i], st.rng.aux)
             t0 = time.perf_counter()
-            img = render_view(st.cam_aux, inv_H(H_w_acs), plates, st.rng.img, st.noise)
+            H_w_acs, img = _usable_chain_view(st, a, b, sides[i])
             rel = f"chain/{k_img:02d}.png"
             st.write(rel, img)
             t_chain.append(time.perf_counter() - t0)
@@ -115,6 +114,41 @@ def _chain_images(st: _Setup, scene: str, images_per_link: int) -> tuple[list, l
             truth_chain.append({"image": rel, "plates": [a.name, b.name],
                                 "H_tcs_acs": _l(st.H_tcs_w @ H_w_acs)})
     return chain, truth_chain, t_chain
+
+
+#: Views drawn for one chain image before keeping the first (a view is redrawn when a plate of
+#: its link gives no usable pose in the rendered image, e.g. too few corners detected).
+CHAIN_VIEW_ATTEMPTS = 8
+
+
+def _usable_chain_view(st: _Setup, a: ScenePlate, b: ScenePlate, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """(H_w_acs (4, 4), rendered image) of an auxiliary view in which both plates of the link are
+    detected with a usable pose, as the pipeline will search them; redrawn otherwise.
+
+    A view whose first draw is usable is the one an earlier simulator rendered (same draws), so
+    seeds whose chain images were all usable give the same bundle, byte for byte. When no draw of
+    :data:`CHAIN_VIEW_ATTEMPTS` is usable (images too small to detect anything, e.g. scale 0.1
+    for geometry-only tests) the first one is kept.
+    """
+    from ..errors import DetectionError
+    from ..targets import detect_plates, estimate_pose
+
+    specs = {a.name: a.spec, b.name: b.spec}
+    first = None
+    for _ in range(CHAIN_VIEW_ATTEMPTS):
+        H_w_acs = _sample_chain_camera(st.cam_aux, a, b, st.plates, side, st.rng.aux)
+        img = render_view(st.cam_aux, inv_H(H_w_acs), st.plates, st.rng.img, st.noise)
+        first = first or (H_w_acs, img)
+        dets = detect_plates(img, specs)
+        try:
+            for name in specs:
+                if name not in dets:
+                    raise DetectionError(f"plate {name} not found")
+                estimate_pose(dets[name], st.cam_aux, "chain view")
+        except DetectionError:
+            continue
+        return H_w_acs, img
+    return first
 
 
 def _nest_stereo(st: _Setup, nests_p0: np.ndarray) -> tuple[dict, list]:
