@@ -2,17 +2,22 @@
 // Chromium at 1024×768 and 768×1024. A rendered Scene A session (1 image per link, 1 capture,
 // scale 0.4) is imported and computed; the capture step shows the API's top suggestion with its
 // predicted gain and the top view with the suggested position, the chain step also the best
-// chain image; after a session target that the result meets is set, a Run in the browser brings
-// "Target reached: you can stop" without a page reload.
+// chain image. Then the operator follows it: the simulator renders the suggested capture
+// (`chaincal simulate --into --add`), it is uploaded with its pose in the wizard (the card says
+// the last run does not include it), and a Run brings "Target reached: you can stop" without a
+// page reload.
 // Screenshots into test-output/screenshots/ (20-* onwards).
 import assert from 'node:assert/strict';
+import { execFileSync } from 'node:child_process';
+import { readFileSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { after, before, test } from 'node:test';
-import { SCREENSHOTS, ensureDir, launchBrowser, simulate, startService, tempDir, zipBundle } from './harness.mjs';
+import { PYTHON, ROOT, SCREENSHOTS, ensureDir, launchBrowser, simulate, startService, tempDir, zipBundle } from './harness.mjs';
 
 let svc;
 let browser;
 let sid;
+let dir;
 
 const api = async (path, init) => {
   const r = await fetch(`${svc.base}${path}`, init);
@@ -30,7 +35,7 @@ async function waitJob(id) {
 }
 
 before(async () => {
-  const dir = join(tempDir(), 'bundle');
+  dir = join(tempDir(), 'bundle');
   simulate(dir, { scene: 'A', seed: 1, scale: 0.4, captures: 1, shots: 0 });
   svc = await startService();
   const form = new FormData();
@@ -99,22 +104,42 @@ for (const [width, height, tag] of [[1024, 768, ''], [768, 1024, '-portrait']]) 
   });
 }
 
-test('a run in the browser updates the suggestion: target reached, without a reload', { timeout: 240_000 }, async () => {
+test('following the suggestion: upload the suggested capture, run, "Target reached: you can stop", without a reload', { timeout: 300_000 }, async () => {
+  // the operator takes the top suggestion: the simulator renders it into the bundle folder
+  const nb = await api(`/api/sessions/${sid}/next-best`);
+  const top = nb.candidates[0];
+  assert.equal(top.kind, 'capture', 'from one capture, a second capture is the best next image');
+  const view = join(tempDir(), 'view.json');
+  writeFileSync(view, JSON.stringify(top));
+  execFileSync(PYTHON, ['-m', 'chaincal.cli', 'simulate', '--into', dir, '--add', view, '--seed', '3'], { cwd: ROOT, stdio: 'inherit' });
+  const cap = JSON.parse(readFileSync(join(dir, 'session.json'), 'utf8')).captures.at(-1);
   const { ctx, page, errors } = await open(1024, 768);
+  const tid = (id) => page.getByTestId(id);
   try {
     await page.goto(`${svc.base}/#/s/${sid}/3`);
-    await page.getByTestId('next-best-top').waitFor({ timeout: 60_000 });
-    await api(`/api/sessions/${sid}/target`, {
-      method: 'PUT', headers: { 'content-type': 'application/json' },
-      body: JSON.stringify({ translation_mm: 5.0, rotation_deg: 0.5 }),
-    });
+    await tid('next-best-top').waitFor({ timeout: 60_000 });
     await page.evaluate(() => { window.__marker = 'same page'; });
-    await page.getByTestId('run-button').click();
-    await page.getByTestId('next-best-reached').waitFor({ timeout: 180_000 });
-    assert.equal((await page.getByTestId('next-best-reached').textContent()).trim(), 'Target reached: you can stop.');
+    await tid('add-capture').click();
+    await tid('capture-1-file').setInputFiles(join(dir, cap.image));
+    await tid('capture-1-preview').waitFor();
+    for (const [k, a] of ['x', 'y', 'z'].entries()) await tid(`capture-1-pose-reflector-${a}`).fill(String(cap.robot_pose.reflector_tcs[k]));
+    await tid('capture-1-pose-yaw').fill(String(cap.robot_pose.yaw_deg));
+    await tid('capture-1-add').click();
+    await tid('capture-1-stored').waitFor();
+    await tid('next-best-pending').waitFor({ timeout: 60_000 });
+    assert.match(await tid('next-best-pending').textContent(), /1 new image since the last run/);
+    await tid('run-button').click();
+    await tid('next-best-reached').waitFor({ timeout: 240_000 });
+    assert.equal((await tid('next-best-reached').textContent()).trim(), 'Target reached: you can stop.');
     assert.equal(await page.evaluate(() => window.__marker), 'same page', 'no page reload');
-    assert.equal(await page.getByTestId('next-best-top').count(), 0);
-    assert.match(await page.getByTestId('next-best-current').textContent(), /target 5 mm, 0\.5° \(session\)/);
+    assert.equal(await tid('next-best-top').count(), 0);
+    assert.equal(await tid('next-best-pending').count(), 0);
+    const now = await api(`/api/sessions/${sid}/next-best`);
+    assert.equal(now.current.reached, true);
+    // the re-run's sigma is the predicted one within 25 %
+    assert.ok(Math.abs(now.current.translation_mm / top.predicted_sigma.translation_mm - 1) < 0.25);
+    assert.match(await tid('next-best-current').textContent(), new RegExp(`σ_t ${now.current.translation_mm.toFixed(2)} mm`));
+    await page.evaluate(() => document.querySelector('[data-testid=next-best]').scrollIntoView({ block: 'start' }));
     await page.screenshot({ path: join(SCREENSHOTS, '22-next-best-reached.png') });
     assert.deepEqual(errors, []);
   } finally {
