@@ -3,4 +3,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CHAINCAL_INSTALL_BROWSER=0 bash scripts/install.sh
-exec .venv/bin/chaincal serve --demo --data "${CHAINCAL_DATA_DIR:-./data}" --host 127.0.0.1 --port "${PORT:-8000}"
+# the data directory: CHAINCAL_DATA_DIR, else the default ~/.local/share/chaincal (the same one
+# every chaincal command uses)
+exec .venv/bin/chaincal serve --demo --host 127.0.0.1 --port "${PORT:-8000}"

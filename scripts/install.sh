@@ -4,7 +4,12 @@
 # second store the service tests run against), a Python venv in .venv with chaincal in editable
 # mode (test and postgres extras), the front end's npm packages, the built front end, and a test
 # PostgreSQL cluster in build/pg (scripts/pg.sh; socket only, no TCP port).
-# CHAINCAL_INSTALL_BROWSER=0 / CHAINCAL_INSTALL_POSTGRES=0 leave those out.
+# `chaincal` is then put on PATH (scripts/link.sh: /usr/local/bin as root, else ~/.local/bin).
+# Switches (all default 1): CHAINCAL_INSTALL_BROWSER=0 (no Chromium), CHAINCAL_INSTALL_POSTGRES=0
+# (no PostgreSQL server or test cluster), CHAINCAL_INSTALL_FRONTEND=0 (no npm packages or build:
+# the service then answers / with a hint), CHAINCAL_INSTALL_LINK=0 (chaincal not linked onto PATH).
+# npm ci and the build are skipped when node_modules matches package-lock.json and the build is
+# newer than the front end's sources (so a second run does not pull them from under a test run).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 want_browser=${CHAINCAL_INSTALL_BROWSER:-1}
@@ -50,8 +55,24 @@ if [ "$want_postgres" = 1 ]; then
     echo "install: no PostgreSQL server installed (apt-get install postgresql); the PostgreSQL test pass will fail"
   fi
 fi
-if [ -f package.json ]; then
-  echo "install: npm packages (npm ci) and the front-end build ..."
-  npm ci --no-audit --no-fund --loglevel=error
-  npm run --silent build
+if [ "${CHAINCAL_INSTALL_LINK:-1}" = 1 ]; then
+  bash scripts/link.sh
+fi
+if [ -f package.json ] && [ "${CHAINCAL_INSTALL_FRONTEND:-1}" = 1 ]; then
+  lock_sum=$(sha256sum package-lock.json | cut -d' ' -f1)
+  if [ -f node_modules/.chaincal-lock-sha256 ] && [ "$(cat node_modules/.chaincal-lock-sha256)" = "$lock_sum" ]; then
+    echo "install: npm packages current (node_modules matches package-lock.json)"
+  else
+    echo "install: npm packages (npm ci) ..."
+    npm ci --no-audit --no-fund --loglevel=error
+    echo "$lock_sum" > node_modules/.chaincal-lock-sha256
+  fi
+  built=backend/chaincal/static/index.html
+  if [ -f "$built" ] && [ -z "$(find frontend/src frontend/public frontend/index.html frontend/vite.config.ts \
+        package-lock.json -newer "$built" -print -quit 2>/dev/null)" ]; then
+    echo "install: front-end build current ($built newer than frontend/)"
+  else
+    echo "install: the front-end build ..."
+    npm run --silent build
+  fi
 fi

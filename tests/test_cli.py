@@ -173,7 +173,9 @@ def test_unknown_units(bundle_copy, tmp_path):
 
 def test_unknown_field_and_missing_field(bundle_copy, tmp_path):
     edit_session(bundle_copy, lambda d: d["robot"].update(lever="x"))
-    assert_bad(bundle_copy, "robot.lever: unknown field", tmp_path)
+    line = assert_bad(bundle_copy, "robot.lever: unknown field", tmp_path)
+    assert "see docs/formats.md" in line  # the document that exists
+    assert (Path(__file__).resolve().parents[1] / "docs" / "formats.md").is_file()
     edit_session(bundle_copy, lambda d: (d["robot"].pop("lever"), d["robot"].pop("reflector_rcs")))
     assert_bad(bundle_copy, "robot.reflector_rcs: required field is missing", tmp_path)
 
@@ -208,6 +210,11 @@ def test_export_and_report_commands(bundle_copy, tmp_path):
     fs = cv2.FileStorage(str(yml), cv2.FILE_STORAGE_READ)
     r = json.loads((tmp_path / "r.json").read_text())
     np.testing.assert_allclose(fs.getNode("H_ccs_rcs").mat(), r["H_ccs_rcs"], atol=1e-9)
+    # without --bundle: the camera files are left out, and a note says so
+    rc, out, err = chaincal("export", tmp_path / "r.json", "--out", tmp_path / "nobundle")
+    assert rc == 0, err
+    assert not any("camera_info" in l or "_opencv.yml" in l for l in out.split())
+    assert "chaincal: note: no camera intrinsics files" in err and "--bundle DIR" in err
     rc, out, err = chaincal("report", tmp_path / "r.json", "--bundle", bundle_copy, "--out", tmp_path / "r.pdf")
     assert rc == 0, err
     assert (tmp_path / "r.pdf").read_bytes()[:5] == b"%PDF-"

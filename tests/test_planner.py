@@ -46,3 +46,14 @@ def test_bad_design_names_the_field():
         plan({"scene": "C"})
     with pytest.raises(ChaincalError, match=r"candidates\[0\].captures"):
         plan({"candidates": [{"captures": 0}]})
+
+
+def test_recommendation_never_compares_a_candidate_with_itself():
+    """The best candidate is compared with the first one, or with the next best when it is the
+    first (no "0 % below" itself); a lone candidate is called that."""
+    from chaincal.planner import comparison_text
+
+    a, b, c = ({"name": n, "sigma_translation_mm": v} for n, v in (("A", 0.5), ("B", 1.0), ("C", 0.8)))
+    assert comparison_text(a, [a, b, c]) == "38 % below the next best, 'C'"
+    assert comparison_text(c, [b, c, a][:2]) == "20 % below 'B'"
+    assert comparison_text(a, [a]) == "the only candidate"

@@ -1,6 +1,6 @@
 """The session bundle ``chaincal-bundle/1``: a folder (or zip) with ``session.json`` and images.
 
-The pydantic models below are the single definition of the format; ``docs/bundle.md`` documents
+The pydantic models below are the single definition of the format; ``docs/formats.md`` documents
 it for people. :func:`load_bundle` reads a folder or a zip and returns the validated model and an
 :class:`ImageSource` that decodes each image once.
 """
@@ -327,7 +327,7 @@ def parse_session(data: dict | str | bytes, file: str = "session.json") -> Bundl
         elif msg.startswith("Value error, "):
             msg = msg[len("Value error, "):]
         elif err.get("type") == "extra_forbidden":
-            msg = "unknown field; see docs/bundle.md for the format"
+            msg = "unknown field; see docs/formats.md for the format"
         elif err.get("type") == "missing":
             msg = "required field is missing"
         inp = err.get("input")

@@ -121,7 +121,8 @@ def cmd_run(args) -> int:
             if not w.startswith("check "):
                 print(f"warning: {w}")
     for c in bad:
-        print(f"chaincal: check failed: {c['id']}: {c.get('field') or '-'}: {c['message']}", file=sys.stderr)
+        where = f"session.json: {c['field']}" if c.get("field") else "-"
+        print(f"chaincal: check failed: {c['id']}: {where}: {c['message']}", file=sys.stderr)
     if bad and args.strict:
         print(f"chaincal: {len(bad)} failing check(s) and --strict: exit 3 (the result was written)",
               file=sys.stderr)
@@ -255,8 +256,9 @@ def cmd_simulate(args) -> int:
                            images_per_link=args.images_per_link, nest_stereo=args.nest_stereo,
                            imu=args.imu, print_scale=print_scale,
                            print_scale_spread=args.print_scale_spread, shot_images=args.shot_images,
-                           capture_spread_mm=args.capture_spread)
-    print(f"Scene {args.scene}, seed {args.seed}: bundle written to {args.out} "
+                           capture_spread_mm=args.capture_spread, robot_seed=args.robot_seed)
+    robot = "" if args.robot_seed is None else f", robot seed {args.robot_seed}"
+    print(f"Scene {args.scene}, seed {args.seed}{robot}: bundle written to {args.out} "
           f"(truth.json beside session.json)")
     del truth
     return 0
@@ -283,6 +285,9 @@ def cmd_export(args) -> int:
                          skipped=skipped):
         (out / e.filename).write_bytes(e.to_bytes())
         print(out / e.filename)
+    if bundle is None:
+        skipped.append("no camera intrinsics files (OpenCV YAML, camera_info): the result holds no "
+                       "cameras; give the bundle with --bundle DIR for them")
     for why in skipped:
         print(f"chaincal: note: {why}", file=sys.stderr)
     return 0
@@ -301,6 +306,20 @@ def cmd_report(args) -> int:
     return 0
 
 
+class CommandParser(argparse.ArgumentParser):
+    """The parser of one sub-command: ``--help`` states each option's default when it has one
+    worth showing (not None, not a flag's False) and its help text does not state it already."""
+
+    def add_argument(self, *args, **kw):
+        d = kw.get("default")
+        text = kw.get("help") or ""
+        optional = bool(args) and str(args[0]).startswith("-")
+        if optional and d is not None and d is not False and d is not argparse.SUPPRESS \
+                and "default" not in text and text is not argparse.SUPPRESS:
+            kw["help"] = f"{text} (default: %(default)s)".strip()
+        return super().add_argument(*args, **kw)
+
+
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The ``chaincal`` parser; the module of ``command`` (see :data:`EXTERNAL_COMMANDS`) is
     imported to register its arguments, the other external commands get their help line only."""
@@ -308,7 +327,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
     ap = argparse.ArgumentParser(prog="chaincal", description=__doc__.splitlines()[0])
     ap.add_argument("--version", action="version", version=f"chaincal {__version__}")
-    sub = ap.add_subparsers(dest="command", required=True)
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=CommandParser)
 
     p = sub.add_parser("run", help="compute the calibration of a bundle folder or zip")
     p.add_argument("bundle", help="bundle folder (with session.json) or zip")
@@ -334,7 +353,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="render a simulated bundle of the paper's set-up")
     p.add_argument("--scene", help="A (one intermediate plate) or B (two, longer)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="the set-up: plates, cameras, noise")
+    p.add_argument("--robot-seed", type=int, default=None, metavar="R",
+                   help="the robot (camera mount, reflector lever arm) from this seed alone, so "
+                   "bundles of different --seed calibrate the same robot (default: from --seed)")
     p.add_argument("--out")
     p.add_argument("--into", metavar="BUNDLE_DIR",
                    help="with --add: render one more view into this simulated bundle folder")

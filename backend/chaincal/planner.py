@@ -99,7 +99,7 @@ def synthesize(design: dict, seed: int | None = None, noise: bool = True):
         cams[k] = CameraSpec(**v).model_obj()
     if d.get("n_intermediate") is not None or d.get("span_mm") is not None:
         n_mid = int(d.get("n_intermediate") if d.get("n_intermediate") is not None else 1)
-        plates = _custom_layout(n_mid, float(d.get("span_mm") or 900.0), rng)
+        plates = _custom_layout(n_mid, float(d.get("span_mm") or DEFAULT_SPAN_MM), rng)
         sides = ["front"] * (len(plates) - 1)
     else:
         plates = sim._layout(d["scene"], rng)
@@ -475,8 +475,8 @@ def plan(design: dict) -> dict:
     dom = best["dominant_group"] or ""
     tip = next((v for k, v in advice.items() if dom.startswith(k)), "more observations there")
     rec = (f"Best predicted: '{best['name']}' with sigma_t {best['sigma_translation_mm']:.3f} mm and sigma_r "
-           f"{best['sigma_rotation_deg']:.4f} deg ({100 * (1 - best['sigma_translation_mm'] / base['sigma_translation_mm']):.0f} % "
-           f"below '{base['name']}'). Its largest share of the translation variance comes from '{dom}': "
+           f"{best['sigma_rotation_deg']:.4f} deg ({comparison_text(best, rows)}). "
+           f"Its largest share of the translation variance comes from '{dom}': "
            f"{tip} would help most. Each chain link adds its own variance: keep the chain short.")
     scale_tip = _scale_advice(_candidates(design)[0])
     if scale_tip:
@@ -485,9 +485,39 @@ def plan(design: dict) -> dict:
             "print_scale": scale_tip}
 
 
+def comparison_text(best: dict, rows: list[dict]) -> str:
+    """How far ``best`` lies below the first candidate, or below the next best when it is the
+    first one itself (never "0 % below" itself)."""
+    others = [r for r in rows if r is not best]
+    if not others:
+        return "the only candidate"
+    ref = rows[0] if rows[0] is not best else min(others, key=lambda r: r["sigma_translation_mm"])
+    pct = 100 * (1 - best["sigma_translation_mm"] / ref["sigma_translation_mm"])
+    which = "" if ref is rows[0] else "the next best, "
+    return f"{pct:.0f} % below {which}'{ref['name']}'"
+
+
 # --------------------------------------------------------------------------------------------
 # CLI
 # --------------------------------------------------------------------------------------------
+#: span of a custom chain when ``span_mm`` is not given, and the least span per gap between
+#: plates (P0 .. Pn) at which the simulator can place an auxiliary camera for each link
+DEFAULT_SPAN_MM = 900.0
+MIN_SPAN_PER_GAP_MM = 300.0
+
+
+def layout_refusal(design: dict, err: RuntimeError) -> tuple[str, str]:
+    """(message, field) for a design the simulator cannot lay out (``err`` from the layout)."""
+    custom = any(k in d for d in [design, *(design.get("candidates") or [])] if isinstance(d, dict)
+                 for k in ("n_intermediate", "span_mm"))
+    if not custom:
+        return f"this design cannot be laid out: {err}; change the design", "design"
+    return (f"this design cannot be laid out: {err}; give a longer span_mm for that many "
+            f"intermediate plates (default {DEFAULT_SPAN_MM:.0f} mm; at least about "
+            f"{MIN_SPAN_PER_GAP_MM:.0f} mm per gap between plates, i.e. "
+            f"{MIN_SPAN_PER_GAP_MM:.0f} x (n_intermediate + 1))", "span_mm")
+
+
 def add_plan_command(subparsers) -> None:
     """Register ``chaincal plan`` on an argparse subparsers object."""
     p = subparsers.add_parser("plan", help="predict the uncertainty of candidate chain designs")
@@ -522,7 +552,11 @@ def cmd_plan(args) -> int:
         design["candidates"] = [{"scene": sc, "name": f"Scene {sc}"} for sc in args.scene]
     elif args.scene:
         design["scene"] = args.scene[0]
-    out = plan(design)
+    try:
+        out = plan(design)
+    except RuntimeError as e:  # the simulator cannot lay the design out (e.g. plates too close)
+        msg, fld = layout_refusal(design, e)
+        raise ChaincalError(msg, file=args.design, field=fld) from None
     print(out["table"])
     print(out["recommendation"])
     if args.out:

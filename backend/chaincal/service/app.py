@@ -38,8 +38,9 @@ FALLBACK_PAGE = """<!doctype html>
 line-height:1.5}code{background:#eee;padding:0 .25em}</style></head><body>
 <h1>chaincal service</h1>
 <p>The API is running (version %(version)s). The browser front end is not built into this
-installation (<code>backend/chaincal/static/</code> is missing); build it in
-<code>frontend/</code> to get the wizard here.</p>
+installation (<code>backend/chaincal/static/</code> is missing); build it from the
+repository root with <code>npm ci &amp;&amp; npm run build</code> (or <code>bash scripts/install.sh</code>)
+to get the wizard here.</p>
 <ul>
 <li><a href="/docs">Interactive API documentation</a> (OpenAPI: <a href="/openapi.json">/openapi.json</a>)</li>
 <li><a href="/api/sessions">Sessions</a>, <a href="/api/jobs">jobs</a>, <a href="/api/results">results</a></li>

@@ -13,24 +13,31 @@ import signal
 import threading
 from pathlib import Path
 
-from .settings import Settings
+from .settings import DATA_HELP, Settings, settings_from_args
 
 
 def _settings(args) -> Settings:
     """Settings from the environment and the command line; a bad value is one line, exit 2."""
-    from pydantic import ValidationError
+    return settings_from_args(args)
 
-    from ..errors import ChaincalError
 
-    kw = {}
-    if getattr(args, "data", None):
-        kw["data_dir"] = Path(args.data)
-    try:
-        return Settings(**kw)
-    except ValidationError as e:
-        err = e.errors()[0]
-        name = "CHAINCAL_" + str(err["loc"][0]).upper() if err.get("loc") else "settings"
-        raise ChaincalError(err["msg"].removeprefix("Value error, "), field=name) from None
+def database_errors(fn):
+    """Run a command, turning a database that cannot be reached (SQLAlchemy
+    ``OperationalError``, e.g. PostgreSQL down) into one line, exit 2, instead of a traceback."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(args):
+        from sqlalchemy.exc import OperationalError
+
+        from ..errors import ChaincalError
+        from .db import unreachable_message
+
+        try:
+            return fn(args)
+        except OperationalError as e:
+            raise ChaincalError(unreachable_message(_settings(args), e)) from None
+    return wrapper
 
 
 def cmd_serve(args) -> int:
@@ -45,6 +52,7 @@ def cmd_serve(args) -> int:
     from .maintenance import refuse_open_network
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("alembic.runtime.plugins").setLevel(logging.WARNING)
     settings = _settings(args)
     ensure_writable(settings)  # a full disk or read-only folder: one clear line, exit 2
     migrate(settings)
@@ -74,8 +82,10 @@ def cmd_worker(args) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     from .locks import ensure_writable, running_lock
+    from .maintenance import require_store
 
     settings = _settings(args)
+    require_store(settings, args.data, hint="; start the server (chaincal serve) on it first")
     ensure_writable(settings)
     migrate(settings)
     lock = running_lock(settings)
@@ -121,30 +131,34 @@ def add_commands(subparsers) -> None:
     p = subparsers.add_parser("serve", help="start the web service (API, wizard, worker threads)")
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=8000)
-    p.add_argument("--data", metavar="DIR", help="data directory (default $CHAINCAL_DATA_DIR or ./data)")
+    p.add_argument("--data", metavar="DIR", help=DATA_HELP)
     p.add_argument("--demo", action="store_true",
                    help="fill an empty store with computed simulated Scene A and B sessions")
     p.add_argument("--workers", type=int, default=None,
                    help="worker threads (default $CHAINCAL_WORKERS or 1; 0 = separate workers only)")
     p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
-    p.set_defaults(func=cmd_serve)
+    p.set_defaults(func=database_errors(cmd_serve))
 
     p = subparsers.add_parser("worker", help="run pipeline jobs from the store (add workers to a site)")
-    p.add_argument("--data", metavar="DIR", help="data directory (default $CHAINCAL_DATA_DIR or ./data)")
+    p.add_argument("--data", metavar="DIR", help=DATA_HELP)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--once", action="store_true", help="run the queued jobs, then exit")
-    p.set_defaults(func=cmd_worker)
+    p.set_defaults(func=database_errors(cmd_worker))
 
     p = subparsers.add_parser("migrate", help="upgrade the store's schema (runs on start-up as well)")
-    p.add_argument("--data", metavar="DIR", help="data directory (default $CHAINCAL_DATA_DIR or ./data)")
+    p.add_argument("--data", metavar="DIR", help=DATA_HELP)
     p.add_argument("revision", nargs="?", default="head",
                    help="target revision (default head; -1 downgrades one step)")
     p.add_argument("--down", action="store_true", help="downgrade to the given revision")
-    p.set_defaults(func=cmd_migrate)
+    p.set_defaults(func=database_errors(cmd_migrate))
 
     from .maintenance import add_commands as add_maintenance_commands
 
+    before = set(subparsers.choices)
     add_maintenance_commands(subparsers)  # user, token, backup, restore, check, export-all
+    for name in set(subparsers.choices) - before:
+        p = subparsers.choices[name]
+        p.set_defaults(func=database_errors(p.get_default("func")))
 
 
 def main(argv: list[str] | None = None) -> int:

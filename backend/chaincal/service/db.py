@@ -204,3 +204,14 @@ def sqlite_read_uri(path: Path) -> str:
     if os.access(path.parent, os.W_OK):
         return f"file:{path}?mode=ro"
     return f"file:{path}?immutable=1"
+
+
+def unreachable_message(settings: Settings, err: Exception) -> str:
+    """One line for a database that cannot be reached or opened (``OperationalError``): the
+    URL without its password, the driver's first line, and what to check."""
+    orig = getattr(err, "orig", None) or err
+    first = next((ln.strip() for ln in str(orig).splitlines() if ln.strip()), type(orig).__name__)
+    where = ("is the PostgreSQL server running and reachable, and are the name, user and "
+             "password in CHAINCAL_DATABASE_URL right?" if backend_name(settings.url) != "sqlite"
+             else "can the data directory be read and written?")
+    return f"cannot open the database {display_url(settings.url)}: {first}; {where}"

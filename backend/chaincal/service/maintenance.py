@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -27,8 +28,8 @@ from sqlalchemy import text
 
 from .backup import backup, restore, sqlite_path  # noqa: F401
 from .locks import MaintenanceError, ensure_writable, running_lock  # noqa: F401
-from .db import Database
-from .settings import Settings
+from .db import Database, backend_name
+from .settings import DATA_HELP, Settings, data_dir_source, settings_from_args
 
 
 # ------------------------------------------------------------------------------------------
@@ -182,16 +183,36 @@ def export_all(dbm: Database, dest: Path) -> list[Path]:
 # Command line: user, token, backup, restore, check, export-all
 # ------------------------------------------------------------------------------------------
 def _settings(args) -> Settings:
-    kw = {}
-    if getattr(args, "data", None):
-        kw["data_dir"] = Path(args.data)
-    return Settings(**kw)
+    return settings_from_args(args)
 
 
-def _open(args, write: bool = True) -> Database:
+def require_store(settings: Settings, data: str | None = None, *, hint: str = "") -> None:
+    """Refuse (one line, exit 2) when the SQLite store the command expects does not exist.
+
+    A maintenance command run in the wrong place would otherwise create a new, empty store
+    and act on it (a token issued, a backup restored where no server reads them). PostgreSQL
+    stores are named by their URL and are not checked here.
+    """
+    if backend_name(settings.url) != "sqlite":
+        return
+    db = sqlite_path(settings)
+    if db.is_file():
+        return
+    here = Path("data") / "chaincal.db"
+    if here.is_file() and here.resolve() != db.resolve():
+        hint = f"; there is one in ./data (the former default): add --data ./data{hint}"
+    raise MaintenanceError(
+        f"no chaincal store at {db} ({data_dir_source(data)}); give the "
+        f"store's folder with --data DIR or CHAINCAL_DATA_DIR{hint}")
+
+
+def _open(args, write: bool = True, *, create: bool = False) -> Database:
+    """The store of ``args`` (migrated); it must exist unless ``create``."""
     from .db import migrate
 
     settings = _settings(args)
+    if not create:
+        require_store(settings, getattr(args, "data", None))
     if write:
         ensure_writable(settings, min_free_bytes=1024**2)
     migrate(settings)
@@ -235,15 +256,27 @@ def cmd_user(args) -> int:
     from . import auth, audit
     from . import models as m
 
-    dbm = _open(args, write=args.action != "list")
+    settings = _settings(args)
+    new_store = (args.action == "add" and backend_name(settings.url) == "sqlite"
+                 and not sqlite_path(settings).is_file())
+    if args.action != "add":
+        require_store(settings, args.data)
+    password = _read_password(args) if args.action in ("add", "passwd") else None
+    if password is not None:
+        auth.check_password(password)  # refused before a store is created for it
+        if args.action == "add":
+            auth.check_name(args.name)
+    dbm = _open(args, write=args.action != "list", create=True)
     try:
         actor = audit.cli_actor()
+        if new_store:
+            print(f"chaincal: new store created at {sqlite_path(settings)}")
         if args.action == "add":
-            u = auth.create_user(dbm, args.name, args.role, _read_password(args))
+            u = auth.create_user(dbm, args.name, args.role, password)
             audit.record(dbm, actor=actor, via="cli", action=f"user add {u.name} ({u.role})")
             print(f"chaincal: user {u.name} ({u.role}) added")
         elif args.action == "passwd":
-            auth.update_user(dbm, name=args.name, password=_read_password(args))
+            auth.update_user(dbm, name=args.name, password=password)
             audit.record(dbm, actor=actor, via="cli", action=f"user passwd {args.name}")
             print(f"chaincal: password of {args.name} changed (their browser logins ended)")
         elif args.action == "role":
@@ -301,16 +334,63 @@ def cmd_token(args) -> int:
     return 0
 
 
+#: the name of a time-stamped backup in a folder (``chaincal-20261221-023000Z.db``)
+BACKUP_NAME = re.compile(r"^chaincal-\d{8}-\d{6}Z\.(db|dump)$")
+
+
+def backup_destination(dest: str) -> Path:
+    """The path :func:`backup` writes to for the command-line argument ``dest``.
+
+    A folder when ``dest`` is an existing folder, ends in ``/`` or has no ``.db``/``.dump``
+    suffix (created if missing; the backup is ``chaincal-<UTC>.db`` in it); otherwise a file
+    (its folder is created if missing).
+    """
+    path = Path(dest)
+    folder = path.is_dir() or dest.endswith(("/", os.sep)) or path.suffix not in (".db", ".dump")
+    target = path if folder else path.parent
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise MaintenanceError(f"{target}: cannot create the backup folder ({e.strerror})") from None
+    return path
+
+
+def prune_backups(folder: Path, keep: int, suffix: str) -> list[Path]:
+    """Delete all but the ``keep`` newest time-stamped backups (``chaincal-<UTC><suffix>``)
+    in ``folder``; other files are left alone. Returns the files deleted."""
+    stamped = sorted(p for p in folder.iterdir()
+                     if p.is_file() and BACKUP_NAME.match(p.name) and p.suffix == suffix)
+    doomed = stamped[:-keep] if keep > 0 else []
+    for p in doomed:
+        p.unlink()
+    return doomed
+
+
 def cmd_backup(args) -> int:
     settings = _settings(args)
-    out = backup(settings, Path(args.dest))
+    require_store(settings, args.data)
+    if args.keep is not None and args.keep < 1:
+        raise MaintenanceError("must be 1 or more (the number of backups kept in the folder)",
+                               field="--keep")
+    dest = backup_destination(args.dest)
+    if args.keep is not None and not dest.is_dir():
+        raise MaintenanceError(f"needs a folder as DEST (got the file {args.dest}); "
+                               "end it with / or drop the .db suffix", field="--keep")
+    out = backup(settings, dest)
     what = sqlite_path(settings) if settings.url.startswith("sqlite") else "the PostgreSQL database"
     print(f"chaincal: backup of {what} written to {out} ({out.stat().st_size} bytes, integrity ok)")
+    if args.keep is not None:
+        gone = prune_backups(out.parent, args.keep, out.suffix)
+        print(f"chaincal: kept the {args.keep} newest backup(s) in {out.parent}"
+              + (f"; deleted {len(gone)} older: {', '.join(p.name for p in gone)}" if gone else ""))
     return 0
 
 
 def cmd_restore(args) -> int:
     settings = _settings(args)
+    if not args.new:
+        require_store(settings, args.data,
+                      hint="; to restore into a new store there, add --new")
     live, old = restore(settings, Path(args.src))
     from .db import migrate
 
@@ -324,8 +404,7 @@ def cmd_check(args) -> int:
 
     settings = _settings(args)
     sqlite = settings.url.startswith("sqlite")
-    if sqlite and not sqlite_path(settings).is_file():
-        raise MaintenanceError(f"no database at {sqlite_path(settings)}")
+    require_store(settings, args.data)
     dbm = Database(settings, read_only=True)  # check only reads: works on a read-only data dir
     try:
         rep = check_store(dbm, hashes=not args.quick)
@@ -348,6 +427,7 @@ def cmd_check(args) -> int:
 
 def cmd_export_all(args) -> int:
     settings = _settings(args)
+    require_store(settings, args.data)
     dbm = Database(settings, read_only=True)
     try:
         files = export_all(dbm, Path(args.dest))
@@ -360,7 +440,7 @@ def cmd_export_all(args) -> int:
 
 def add_commands(subparsers) -> None:
     """Register ``user``, ``token``, ``backup``, ``restore``, ``check``, ``export-all``."""
-    data_help = "data directory (default $CHAINCAL_DATA_DIR or ./data)"
+    data_help = DATA_HELP
 
     p = subparsers.add_parser("user", help="accounts: add, list, passwd, role, disable, enable, remove")
     p.add_argument("action", choices=["add", "list", "passwd", "role", "disable", "enable", "remove"])
@@ -378,12 +458,17 @@ def add_commands(subparsers) -> None:
     p.set_defaults(func=_needs_name(cmd_token))
 
     p = subparsers.add_parser("backup", help="online backup of the store (works while serving)")
-    p.add_argument("dest", help="backup file, or a folder for chaincal-<time>.db (.dump on PostgreSQL)")
+    p.add_argument("dest", help="a folder (created if missing; DEST ending in / or without a .db "
+                   "suffix) for chaincal-<UTC>.db (.dump on PostgreSQL), or a .db/.dump file")
+    p.add_argument("--keep", type=int, metavar="N",
+                   help="then delete all but the N newest chaincal-<UTC> backups in the folder")
     p.add_argument("--data", metavar="DIR", help=data_help)
     p.set_defaults(func=cmd_backup)
 
     p = subparsers.add_parser("restore", help="replace the store by a backup (server stopped)")
     p.add_argument("src", help="a file written by chaincal backup")
+    p.add_argument("--new", action="store_true",
+                   help="restore into a data directory that holds no store yet (a new machine)")
     p.add_argument("--data", metavar="DIR", help=data_help)
     p.set_defaults(func=cmd_restore)
 

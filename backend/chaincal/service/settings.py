@@ -1,7 +1,8 @@
 """Service settings, read from the environment (prefix ``CHAINCAL_``) or given by the CLI.
 
 =============================  ===========================================================
-``CHAINCAL_DATA_DIR``          data directory (default ``./data``); holds the SQLite file
+``CHAINCAL_DATA_DIR``          data directory (default ``$XDG_DATA_HOME/chaincal``, i.e.
+                               ``~/.local/share/chaincal``); holds the SQLite file
 ``CHAINCAL_DATABASE_URL``      SQLAlchemy URL; default ``sqlite:///<data dir>/chaincal.db``
 ``CHAINCAL_MAX_UPLOAD_BYTES``  largest accepted request body (default 200 MB)
 ``CHAINCAL_MAX_INFLATED_BYTES`` largest total inflated size of an uploaded zip (default 2 GB)
@@ -26,12 +27,25 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import ipaddress
+import os
+from pathlib import Path
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+def default_data_dir() -> Path:
+    """The data directory when neither ``--data`` nor ``CHAINCAL_DATA_DIR`` names one:
+    ``$XDG_DATA_HOME/chaincal``, i.e. ``~/.local/share/chaincal`` (the same whatever the current
+    folder, for ``serve`` and every maintenance command)."""
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(base) / "chaincal"
+
+
+#: the --data help of every command that opens the store
+DATA_HELP = ("data directory (default: $CHAINCAL_DATA_DIR, else $XDG_DATA_HOME/chaincal, "
+             "i.e. ~/.local/share/chaincal)")
 
 
 class Settings(BaseSettings):
@@ -39,7 +53,8 @@ class Settings(BaseSettings):
 
     model_config = SettingsConfigDict(env_prefix="CHAINCAL_", extra="ignore")
 
-    data_dir: Path = Field(Path("data"), description="Data directory (SQLite file, demo bundles)")
+    data_dir: Path = Field(default_factory=default_data_dir,
+                           description="Data directory (SQLite file, demo bundles)")
     database_url: str | None = Field(None, description="SQLAlchemy database URL")
     max_upload_bytes: int = Field(200 * 1000**2, gt=0, description="Largest request body [bytes]")
     max_inflated_bytes: int = Field(2 * 1000**3, gt=0,
@@ -91,3 +106,30 @@ class Settings(BaseSettings):
         """Create the data directory if needed and return it (absolute)."""
         self.data_dir.mkdir(parents=True, exist_ok=True)
         return self.data_dir.resolve()
+
+
+def data_dir_source(data: str | None = None) -> str:
+    """How the data directory was chosen: ``--data``, ``CHAINCAL_DATA_DIR`` or the default."""
+    if data:
+        return "the data directory given by --data"
+    if os.environ.get("CHAINCAL_DATA_DIR"):
+        return "the data directory given by CHAINCAL_DATA_DIR"
+    return "the default data directory: neither --data nor CHAINCAL_DATA_DIR is set"
+
+
+def settings_from_args(args) -> Settings:
+    """Settings from the environment, with ``args.data`` (``--data DIR``) overriding the data
+    directory; a bad value raises :class:`chaincal.errors.ChaincalError` naming the variable."""
+    from pydantic import ValidationError
+
+    from ..errors import ChaincalError
+
+    kw = {}
+    if getattr(args, "data", None):
+        kw["data_dir"] = Path(args.data)
+    try:
+        return Settings(**kw)
+    except ValidationError as e:
+        err = e.errors()[0]
+        name = "CHAINCAL_" + str(err["loc"][0]).upper() if err.get("loc") else "settings"
+        raise ChaincalError(err["msg"].removeprefix("Value error, "), field=name) from None

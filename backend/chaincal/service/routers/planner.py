@@ -126,12 +126,8 @@ def _run(design: dict) -> dict:
         try:
             return _slim(core.plan(design))
         except RuntimeError as e:  # the simulator cannot lay the design out (e.g. plates too close)
-            custom = any(k in d for d in [design, *design.get("candidates", [])]
-                         for k in ("n_intermediate", "span_mm"))
-            raise Invalid(f"this design cannot be laid out: {e}; "
-                          + ("give a longer span_mm for that many intermediate plates (about "
-                             "300 mm per plate)" if custom else "change the design"),
-                          field="span_mm" if custom else "design") from None
+            msg, fld = core.layout_refusal(design, e)
+            raise Invalid(msg, field=fld) from None
 
 
 @router.post("/plan", response_model=PlanOut, responses=ERR,
