@@ -209,3 +209,50 @@ def test_help_shows_the_defaults(home):
     rc, out, _ = sh(home, "chaincal backup --help")
     assert "--keep N" in out
 
+
+
+DATA = ROOT / "tests" / "data" / "opencv-charuco-tutorial"
+TUTORIAL_PLATE = '{"squares": [5, 7], "square_mm": 40, "marker_mm": 20, "dictionary": "DICT_6X6_250"}'
+
+
+def test_init_board_and_calibrate_camera_make_a_bundle_folder(home, tmp_path):
+    """``chaincal init`` writes a session.json that validates (only its images are missing),
+    ``board`` prints its plates at true scale, ``calibrate-camera`` sets a camera in it."""
+    import cv2
+
+    h, _ = home
+    rc, out, err = sh(home, "chaincal init cell3")
+    assert rc == 0, err
+    folder = h / "work" / "cell3"
+    doc = json.loads((folder / "session.json").read_text())
+    assert doc["format"] == "chaincal-bundle/1" and doc["reference_plate"] == "P0"
+    rc, _, err = sh(home, "chaincal run cell3 --quiet")
+    assert rc == 2 and one_error_line(err).endswith("chain/01.png: image is missing from the bundle")
+    assert sh(home, "chaincal init cell3")[0] == 2, "an existing session.json is kept"
+    # the board of P0, from the session, as a PDF page at physical size and as a PNG with its dpi
+    rc, out, err = sh(home, "chaincal board --plate cell3/session.json:P0 --out p0.pdf --name P0")
+    assert rc == 0, err
+    assert (h / "work" / "p0.pdf").read_bytes()[:5] == b"%PDF-" and "160 x 112 mm" in out
+    rc, out, err = sh(home, "chaincal board --squares 5x7 --square-mm 40 --marker-mm 20 "
+                            "--dictionary DICT_6X6_250 --out board.png --dpi 100 --margin-mm 0")
+    assert rc == 0, err
+    img = cv2.imread(str(h / "work" / "board.png"), cv2.IMREAD_GRAYSCALE)
+    assert img.shape == (round(280 / 25.4 * 100), round(200 / 25.4 * 100))  # true scale at 100 dpi
+    from chaincal.targets import PlateSpec, detect_plates
+    spec = PlateSpec(**json.loads(TUTORIAL_PLATE))
+    assert len(detect_plates(img, {"T": spec})["T"].corners_px) == 24, "the printed board is the plate"
+    rc, _, err = sh(home, "chaincal board --plate cell3/session.json:P9 --out x.pdf")
+    assert rc == 2 and "no plate 'P9'" in one_error_line(err)
+    # the camera from the tutorial photographs, into the session
+    imgs = " ".join(str(DATA / f"img_0{i}.jpg") for i in range(4))
+    rc, out, err = sh(home, f"chaincal calibrate-camera {imgs} --plate '{TUTORIAL_PLATE}' --name aux "
+                            f"--out aux.json --session cell3/session.json")
+    assert rc == 0, err
+    cam = json.loads((h / "work" / "aux.json").read_text())
+    assert (cam["width"], cam["height"]) == (640, 480)
+    rms = float(re.search(r"RMS ([0-9.]+) px from 4 of 4 images", out).group(1))
+    assert 0.05 < rms < 0.5  # the tutorial's own figure is about 0.19 px
+    assert json.loads((folder / "session.json").read_text())["cameras"]["aux"] == cam
+    assert "10 or more are recommended" in err
+    rc, _, err = sh(home, f"chaincal calibrate-camera {DATA / 'img_00.jpg'} nothing.jpg --plate '{TUTORIAL_PLATE}'")
+    assert rc == 2 and "nothing.jpg: no such image file" in one_error_line(err)

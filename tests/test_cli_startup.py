@@ -64,10 +64,12 @@ def test_service_command_imports_service_and_parses_its_options():
 
 
 def test_light_help_lines_equal_the_registered_ones():
+    from chaincal.cli_tools import add_commands as add_tools
     from chaincal.planner import add_plan_command
     from chaincal.service.cli import add_commands
 
-    for register, module in ((add_plan_command, "chaincal.planner"), (add_commands, "chaincal.service.cli")):
+    for register, module in ((add_plan_command, "chaincal.planner"), (add_commands, "chaincal.service.cli"),
+                             (add_tools, "chaincal.cli_tools")):
         sub = argparse.ArgumentParser().add_subparsers()
         register(sub)
         real = {a.dest: a.help for a in sub._choices_actions}

@@ -23,6 +23,11 @@ from .errors import ChaincalError
 #: the help lines equal the ones the modules register.
 EXTERNAL_COMMANDS: dict[str, tuple[str, str, str]] = {
     "plan": ("chaincal.planner", "add_plan_command", "predict the uncertainty of candidate chain designs"),
+    "board": ("chaincal.cli_tools", "add_commands", "a printable ChArUco board at true scale (PNG or PDF)"),
+    "calibrate-camera": ("chaincal.cli_tools", "add_commands",
+                         "intrinsics of a camera from images of one ChArUco plate"),
+    "init": ("chaincal.cli_tools", "add_commands",
+             "write a session.json template to fill in (a new bundle folder)"),
     "serve": ("chaincal.service.cli", "add_commands", "start the web service (API, wizard, worker threads)"),
     "worker": ("chaincal.service.cli", "add_commands", "run pipeline jobs from the store (add workers to a site)"),
     "migrate": ("chaincal.service.cli", "add_commands", "upgrade the store's schema (runs on start-up as well)"),
