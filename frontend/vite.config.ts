@@ -5,7 +5,8 @@ import { fileURLToPath } from 'node:url';
 
 const here = fileURLToPath(new URL('.', import.meta.url));
 // The service (chaincal serve) serves the built wizard from backend/chaincal/static at "/".
-// During development, `npm run dev` proxies /api to a service on CHAINCAL_API (default :8000).
+// During development, `npm run dev` proxies /api to a service on CHAINCAL_API (default :8000),
+// with the wizard's own Origin rewritten to the service's (docs/wizard.md, development).
 const api = process.env.CHAINCAL_API ?? 'http://127.0.0.1:8000';
 
 export default defineConfig({
@@ -20,7 +21,25 @@ export default defineConfig({
     chunkSizeWarningLimit: 800,
   },
   server: {
-    proxy: { '/api': { target: api, changeOrigin: true }, '/openapi.json': api },
+    proxy: {
+      '/api': {
+        target: api,
+        changeOrigin: true,
+        // The service refuses state-changing browser requests from another origin than its own.
+        // A request from the wizard served by this dev server carries the dev server's origin:
+        // it is rewritten to the service's, so that saving works; any other origin (another
+        // site in the same browser) is passed on unchanged and refused by the service.
+        configure: (proxy) => {
+          proxy.on('proxyReq', (proxyReq, req) => {
+            const origin = req.headers.origin;
+            if (origin && req.headers.host && origin.toLowerCase() === `http://${req.headers.host}`.toLowerCase()) {
+              proxyReq.setHeader('origin', new URL(api).origin);
+            }
+          });
+        },
+      },
+      '/openapi.json': api,
+    },
   },
   test: {
     root: here,

@@ -256,3 +256,35 @@ def test_init_board_and_calibrate_camera_make_a_bundle_folder(home, tmp_path):
     assert "10 or more are recommended" in err
     rc, _, err = sh(home, f"chaincal calibrate-camera {DATA / 'img_00.jpg'} nothing.jpg --plate '{TUTORIAL_PLATE}'")
     assert rc == 2 and "nothing.jpg: no such image file" in one_error_line(err)
+
+
+def test_jobs_lists_why_a_job_failed(home):
+    """``chaincal jobs --failed`` shows the failed job's field and message from the store."""
+    h, _ = home
+    assert sh(home, 'echo "correct horse" | chaincal user add ada --role admin --password-stdin')[0] == 0
+    from chaincal.service import models as m
+    from chaincal.service.db import Database
+    from chaincal.service.settings import Settings
+
+    dbm = Database(Settings(data_dir=h / ".local/share/chaincal"))
+    try:
+        with dbm.write() as db:
+            robot = m.Robot(name="AMR-7", reflector_rcs=[1, 2, 3])
+            obj = m.CalibrationObject(name="cell", reference_plate="P0", nest_source="plate")
+            db.add_all([robot, obj])
+            db.flush()
+            sess = m.CalibrationSession(name="s", robot_id=robot.id, object_id=obj.id)
+            db.add(sess)
+            db.flush()
+            for state, err in (("succeeded", None),
+                               ("failed", {"message": "plate P1 not found", "field": "chain[0].image"})):
+                db.add(m.Job(session_id=sess.id, state=state, message=state, error=err, session_json="{}",
+                             image_map={}))
+    finally:
+        dbm.dispose()
+    rc, out, err = sh(home, "chaincal jobs --failed")
+    assert rc == 0, err
+    lines = out.strip().splitlines()
+    assert len(lines) == 1 and "\tfailed\t" in lines[0]
+    assert lines[0].endswith("chain[0].image; plate P1 not found")
+    assert len(sh(home, "chaincal jobs")[1].strip().splitlines()) == 2

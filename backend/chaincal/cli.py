@@ -37,6 +37,7 @@ EXTERNAL_COMMANDS: dict[str, tuple[str, str, str]] = {
     "restore": ("chaincal.service.cli", "add_commands", "replace the store by a backup (server stopped)"),
     "check": ("chaincal.service.cli", "add_commands",
               "integrity and consistency check of the store (exit 1 on problems)"),
+    "jobs": ("chaincal.service.cli", "add_commands", "the newest pipeline jobs, and why failed ones failed"),
     "export-all": ("chaincal.service.cli", "add_commands", "every session as a bundle zip with its results"),
 }
 

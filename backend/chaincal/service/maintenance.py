@@ -425,6 +425,32 @@ def cmd_check(args) -> int:
     return 1
 
 
+def cmd_jobs(args) -> int:
+    """The newest jobs with their state, and why each failed one failed (read-only)."""
+    from sqlalchemy import select
+
+    from . import models as m
+
+    settings = _settings(args)
+    require_store(settings, args.data)
+    dbm = Database(settings, read_only=True)
+    try:
+        with dbm.read() as db:
+            q = select(m.Job).order_by(m.Job.id.desc()).limit(args.limit)
+            if args.failed:
+                q = q.where(m.Job.state == "failed")
+            rows = list(db.scalars(q))
+    finally:
+        dbm.dispose()
+    for j in rows:
+        err = j.error or {}
+        why = "; ".join(str(x) for x in (err.get("field"), err.get("message")) if x) or j.message
+        print(f"{j.id}\tsession {j.session_id}\t{j.state}\t{j.created_at:%Y-%m-%d %H:%M}\t{why}")
+    if not rows:
+        print("chaincal: no " + ("failed " if args.failed else "") + "jobs")
+    return 0
+
+
 def cmd_export_all(args) -> int:
     settings = _settings(args)
     require_store(settings, args.data)
@@ -476,6 +502,12 @@ def add_commands(subparsers) -> None:
     p.add_argument("--quick", action="store_true", help="skip re-hashing every image")
     p.add_argument("--data", metavar="DIR", help=data_help)
     p.set_defaults(func=cmd_check)
+
+    p = subparsers.add_parser("jobs", help="the newest pipeline jobs, and why failed ones failed")
+    p.add_argument("--failed", action="store_true", help="only the failed jobs")
+    p.add_argument("--limit", type=int, default=20, help="how many jobs, newest first")
+    p.add_argument("--data", metavar="DIR", help=data_help)
+    p.set_defaults(func=cmd_jobs)
 
     p = subparsers.add_parser("export-all", help="every session as a bundle zip with its results")
     p.add_argument("dest", help="output folder")
