@@ -18,7 +18,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from sqlalchemy import Engine, create_engine, event, text
@@ -162,12 +162,31 @@ def _migration_lock(settings: Settings) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+#: functions ``f(Database)`` run by :func:`migrate` after upgrading to head (the store registers
+#: the filling of its summary columns, which needs the models of the running version)
+_AFTER_MIGRATE: list[Callable[["Database"], object]] = []
+
+
+def after_migrate(fn: Callable[["Database"], object]) -> None:
+    """Run ``fn(Database)`` after each upgrade to head (under the migration lock)."""
+    if fn not in _AFTER_MIGRATE:
+        _AFTER_MIGRATE.append(fn)
+
+
 def migrate(settings: Settings, revision: str = "head") -> None:
-    """Upgrade the database to ``revision`` (default: head)."""
+    """Upgrade the database to ``revision`` (default: head), then, at head, fill what the
+    registered :func:`after_migrate` functions fill."""
     from alembic import command
 
     with _migration_lock(settings):
         command.upgrade(alembic_config(settings.url), revision)
+        if revision == "head" and _AFTER_MIGRATE:
+            dbm = Database(settings)
+            try:
+                for fn in _AFTER_MIGRATE:
+                    fn(dbm)
+            finally:
+                dbm.dispose()
 
 
 def downgrade(settings: Settings, revision: str) -> None:

@@ -39,7 +39,7 @@ from . import models as m
 from . import schemas as s
 from .db import Database
 from .errors import Conflict
-from .store import bundle_of, is_finalised, load_session
+from .store import add_result, bundle_of, is_finalised, load_session
 
 log = logging.getLogger("chaincal.jobs")
 
@@ -265,13 +265,7 @@ def run_job(dbm: Database, job_id: int, wid: str, attempt: int) -> None:
     now = m.utcnow()
     with dbm.write() as db:
         if error is None:
-            res = m.Result(session_id=session_id, job_id=job_id, session_sha256=sha256(raw),
-                           inputs=doc.get("inputs") or {}, software_name=doc.get("software", {}).get(
-                               "name", "chaincal"),
-                           software_version=str(doc.get("software", {}).get("version", "")),
-                           H_ccs_rcs=doc["H_ccs_rcs"], document=text)
-            db.add(res)
-            db.flush()
+            res = add_result(db, session_id, doc, job_id=job_id, session_sha256=sha256(raw), text=text)
             values = dict(state="succeeded", progress=1.0, message="succeeded", result_id=res.id,
                           finished_at=now, lease_expires_at=None)
         else:

@@ -128,10 +128,14 @@ def check_store(dbm: Database, *, hashes: bool = True) -> CheckReport:
 # ------------------------------------------------------------------------------------------
 # Export of everything
 # ------------------------------------------------------------------------------------------
-def export_all(dbm: Database, dest: Path) -> list[Path]:
+def export_all(dbm: Database, dest: Path, chunk: int = 50) -> list[Path]:
     """Every session as ``session-<id>.zip`` (a ``chaincal-bundle/1`` zip), its result documents
-    as ``session-<id>.results.json`` and an ``index.json``; each file is written atomically."""
+    as ``session-<id>.results.json`` and an ``index.json``; each file is written atomically.
+
+    Sessions are read ``chunk`` at a time: their rows and result documents in a dozen queries per
+    chunk (not per session); each image is then read from the store as its zip is written."""
     from sqlalchemy import select
+    from sqlalchemy.orm import undefer
 
     from . import models as m
     from . import store
@@ -139,8 +143,7 @@ def export_all(dbm: Database, dest: Path) -> list[Path]:
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     with dbm.read() as db:
-        sessions = [(s.id, s.name, s.revision, s.parent_id, s.created_at)
-                    for s in db.scalars(select(m.CalibrationSession).order_by(m.CalibrationSession.id))]
+        ids = list(db.scalars(select(m.CalibrationSession.id).order_by(m.CalibrationSession.id)))
         fin = {f.session_id: (f.result_id, f.note, f.finalised_at, f.override_reason)
                for f in db.scalars(select(m.Finalisation))}
     written: list[Path] = []
@@ -155,24 +158,29 @@ def export_all(dbm: Database, dest: Path) -> list[Path]:
         os.replace(tmp, path)
         written.append(path)
 
-    for sid, name, revision, parent, created in sessions:
-        zpath = dest / f"session-{sid}.zip"
-        atomic(zpath, lambda fh, sid=sid: store.export_bundle(dbm, sid, fh))
+    for k in range(0, len(ids), chunk):
         with dbm.read() as db:
-            results = [{"id": r.id, "job_id": r.job_id, "created_at": r.created_at.isoformat(),
-                        "document": json.loads(r.document)}
-                       for r in db.scalars(select(m.Result).where(m.Result.session_id == sid)
-                                           .order_by(m.Result.id))]
-        f = fin.get(sid)
-        doc = {"session_id": sid, "name": name, "results": results,
-               "finalised": None if f is None else {"result_id": f[0], "note": f[1],
-                                                    "override_reason": f[3],
-                                                    "finalised_at": f[2].isoformat()}}
-        atomic(dest / f"session-{sid}.results.json",
-               lambda fh, doc=doc: fh.write((json.dumps(doc, indent=1) + "\n").encode()))
-        index.append({"session_id": sid, "name": name, "revision": revision, "parent_id": parent,
-                      "created_at": created.isoformat(), "bundle": zpath.name,
-                      "results": len(results), "finalised_result_id": f[0] if f else None})
+            sessions = [(sess.id, sess.name, sess.revision, sess.parent_id, sess.created_at,
+                         store.assemble_bundle(sess)[:2]) for sess in store.load_sessions(db, ids[k:k + chunk])]
+            results: dict[int, list] = {}
+            for r in db.scalars(select(m.Result).where(m.Result.session_id.in_(ids[k:k + chunk]))
+                                .options(undefer(m.Result.document)).order_by(m.Result.id)):
+                results.setdefault(r.session_id, []).append(
+                    {"id": r.id, "job_id": r.job_id, "created_at": r.created_at.isoformat(),
+                     "document": json.loads(r.document)})
+        for sid, name, revision, parent, created, (bundle_doc, image_map) in sessions:
+            zpath = dest / f"session-{sid}.zip"
+            atomic(zpath, lambda fh, d=bundle_doc, im=image_map: store.write_bundle_zip(dbm, d, im, fh))
+            f = fin.get(sid)
+            doc = {"session_id": sid, "name": name, "results": results.get(sid, []),
+                   "finalised": None if f is None else {"result_id": f[0], "note": f[1],
+                                                        "override_reason": f[3],
+                                                        "finalised_at": f[2].isoformat()}}
+            atomic(dest / f"session-{sid}.results.json",
+                   lambda fh, doc=doc: fh.write((json.dumps(doc, indent=1) + "\n").encode()))
+            index.append({"session_id": sid, "name": name, "revision": revision, "parent_id": parent,
+                          "created_at": created.isoformat(), "bundle": zpath.name,
+                          "results": len(doc["results"]), "finalised_result_id": f[0] if f else None})
     atomic(dest / "index.json", lambda fh: fh.write((json.dumps(
         {"format": "chaincal-export-all/1", "exported_at": datetime.now(UTC).isoformat(),
          "sessions": index}, indent=1) + "\n").encode()))

@@ -252,7 +252,10 @@ class CalibrationSession(Base):
     # precision target of the next-best-view guidance (None: the robot's, else the default)
     target_translation_mm: Mapped[float | None] = mapped_column(Float, nullable=True)
     target_rotation_deg: Mapped[float | None] = mapped_column(Float, nullable=True)
-    created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+    #: the inputs are complete (a session without run is "ready", else "draft"); kept by the
+    #: store's write transactions (store.summaries), None until known (revision 0007)
+    inputs_complete: Mapped[bool | None] = mapped_column(Boolean, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow, index=True)
     updated_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow, onupdate=utcnow)
 
     robot: Mapped[Robot] = relationship()
@@ -321,7 +324,8 @@ class ShotRow(Base):
     __tablename__ = "shots"
 
     id: Mapped[int] = mapped_column(primary_key=True)
-    evaluation_id: Mapped[int] = mapped_column(ForeignKey("evaluation_sets.id", ondelete="CASCADE"))
+    evaluation_id: Mapped[int] = mapped_column(ForeignKey("evaluation_sets.id", ondelete="CASCADE"),
+                                               index=True)
     position: Mapped[int] = mapped_column(Integer)
     point_px: Mapped[list[Any]] = mapped_column(JSON)
     robot_pose: Mapped[dict[str, Any]] = mapped_column(JSON)
@@ -398,6 +402,8 @@ class Result(Base):
     software_version: Mapped[str] = mapped_column(String(50))
     H_ccs_rcs: Mapped[list[Any]] = mapped_column(JSON)
     document: Mapped[str] = deferred(mapped_column(Text, nullable=False))
+    #: what lists show of the result (chaincal.service.figures), written with it (revision 0007)
+    figures: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
 
 

@@ -501,6 +501,10 @@ class ResultFigures(Out):
     translation_mm: Vec3 = Field(description="translation of H_ccs_rcs [mm]")
     rotation_angle_deg: float = Field(description="rotation angle of H_ccs_rcs [deg]")
     euler_zyx_deg: Vec3 | None = Field(None, description="[yaw, pitch, roll] of H_ccs_rcs [deg]")
+    sigma_translation_mm: Vec3 | None = Field(None, description="1-sigma of the translation per CCS axis "
+                                              "[mm], when the result gives it")
+    sigma_rotation_deg: Vec3 | None = Field(None, description="1-sigma of the rotation per CCS axis [deg], "
+                                            "when the result gives it")
     e_perp_mean_mm: float | None = Field(None, description="mean evaluation error e_perp [mm], if evaluated")
     n_checks_failed: int = 0
     n_checks_warned: int = 0

@@ -8,8 +8,10 @@ from sqlalchemy.orm import Session
 from ..targets import PlateSpec
 from . import models as m
 from . import schemas as s
+from .figures import figures_of, listed
 from .jobs import job_out
-from .store import assemble_bundle, completeness, object_frozen, session_cameras
+from .listing import session_summaries
+from .store import assemble_bundle, completeness, naive_utc, object_frozen, session_cameras
 
 
 def reading_out(r: m.TrackerReading) -> s.ReadingOut:
@@ -98,37 +100,20 @@ _FIGURES: dict[int, s.ResultFigures | None] = {}  # results are never changed: c
 
 
 def result_figures(db: Session, res: m.Result | None) -> s.ResultFigures | None:
-    """Translation / rotation of H_ccs_rcs, e_perp mean and the worst check of a stored result."""
+    """Translation / rotation of H_ccs_rcs, its sigma, e_perp mean and the worst check of a stored
+    result (:func:`chaincal.service.figures.figures_of` of its document)."""
     if res is None:
         return None
     if res.id in _FIGURES:
         return _FIGURES[res.id]
     import json
 
-    import numpy as np
-
-    from ..conventions import pose_convention
-
     try:
         doc = json.loads(res.document)
-        H = np.asarray(doc["H_ccs_rcs"], float)
-        conv = pose_convention(H)
-        ev = ((doc.get("evaluation") or {}).get("summary") or {}).get("e_perp_mm") or {}
-        checks = [c for c in doc.get("checks") or [] if isinstance(c, dict)]
-        fails = [c for c in checks if c.get("status") == "fail"]
-        warns = [c for c in checks if c.get("status") == "warn"]
-        worst = (fails or warns or [None])[0]
-        out = s.ResultFigures(
-            result_id=res.id, solution=doc.get("solution") or "sequential",
-            translation_mm=tuple(conv["translation_mm"]), rotation_angle_deg=conv["rotation_angle_deg"],
-            euler_zyx_deg=tuple(conv["euler_zyx_deg"]),
-            e_perp_mean_mm=ev.get("mean") if isinstance(ev.get("mean"), (int, float)) else None,
-            n_checks_failed=len(fails), n_checks_warned=len(warns),
-            worst_check=s.WorstCheck(id=str(worst.get("id")), status=worst["status"],
-                                     message=str(worst.get("message") or ""), field=worst.get("field"))
-            if worst else None)
-    except (ValueError, KeyError, TypeError):
-        out = None
+    except ValueError:
+        doc = None
+    fig = figures_of(doc)
+    out = s.ResultFigures(result_id=res.id, **listed(fig)) if fig is not None else None
     if len(_FIGURES) > 10000:
         _FIGURES.clear()
     _FIGURES[res.id] = out
@@ -206,29 +191,10 @@ def count(db: Session, model) -> int:
 
 def list_sessions(db: Session, *, robot_id: int | None = None, robot: str | None = None,
                   state: str | None = None, created_after=None, created_before=None,
-                  limit: int = 200, offset: int = 0) -> list[s.SessionSummary]:
-    """Sessions newest first, filtered by robot (id or name part), creation time and state."""
-    from .store import _naive, load_session
-
-    q = select(m.CalibrationSession.id).order_by(m.CalibrationSession.id.desc())
-    if robot_id is not None:
-        q = q.where(m.CalibrationSession.robot_id == robot_id)
-    if robot:
-        q = q.join(m.Robot).where(m.Robot.name.contains(robot, autoescape=True))  # % and _ literal
-    if created_after:
-        q = q.where(m.CalibrationSession.created_at >= _naive(created_after))
-    if created_before:
-        q = q.where(m.CalibrationSession.created_at <= _naive(created_before))
-    out: list[s.SessionSummary] = []
-    skipped = 0
-    for sid in db.scalars(q).all():
-        summary = session_summary(db, load_session(db, sid))
-        if state is not None and summary.state != state:
-            continue
-        if skipped < offset:
-            skipped += 1
-            continue
-        out.append(summary)
-        if len(out) >= limit:
-            break
-    return out
+                  before_id: int | None = None, limit: int = 200, offset: int = 0) -> list[s.SessionSummary]:
+    """Sessions newest first, filtered by robot (id or name part), creation time and state, from
+    older than ``before_id`` on (keyset paging) and after ``offset`` more; one query per page
+    (:mod:`chaincal.service.listing`)."""
+    return session_summaries(db, robot_id=robot_id, robot=robot, state=state,
+                             created_after=naive_utc(created_after), created_before=naive_utc(created_before),
+                             before_id=before_id, limit=limit, offset=offset)

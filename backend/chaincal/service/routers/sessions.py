@@ -29,18 +29,28 @@ def _detail(dbm: Database, session_id: int) -> s.SessionDetail:
         return views.session_detail(db, store.load_session(db, session_id))
 
 
-@router.get("/sessions", response_model=list[s.SessionSummary], summary="List sessions")
-def list_sessions(robot_id: int | None = Query(None, description="Only this robot"),
+@router.get("/sessions", response_model=list[s.SessionSummary], summary="List sessions, newest first",
+            description="One page of session summaries. Page on with `before_id` set to the last id "
+                        "of a page (keyset: stable while sessions are added), or with `offset`. The "
+                        "`X-Next-Before-Id` header gives the `before_id` of the next page when there is one.")
+def list_sessions(response: Response,
+                  robot_id: int | None = Query(None, description="Only this robot"),
                   robot: str | None = Query(None, description="Robot name contains this text"),
                   state: s.SessionState | None = Query(None),
                   created_after: datetime | None = Query(None, description="ISO 8601"),
                   created_before: datetime | None = Query(None, description="ISO 8601"),
+                  before_id: int | None = Query(None, ge=1, le=2**63 - 1, description="Only sessions with a smaller id "
+                                                "(the last id of the previous page)"),
                   limit: int = Query(200, ge=1, le=1000), offset: int = Query(0, ge=0),
                   dbm: Database = Depends(get_dbm)) -> list[s.SessionSummary]:
     with dbm.read() as db:
-        return views.list_sessions(db, robot_id=robot_id, robot=robot, state=state,
+        rows = views.list_sessions(db, robot_id=robot_id, robot=robot, state=state,
                                    created_after=created_after, created_before=created_before,
-                                   limit=limit, offset=offset)
+                                   before_id=before_id, limit=limit + 1, offset=offset)
+    if len(rows) > limit:
+        rows = rows[:limit]
+        response.headers["X-Next-Before-Id"] = str(rows[-1].id)
+    return rows
 
 
 @router.post("/sessions", status_code=201, response_model=s.SessionDetail, responses=ERR,

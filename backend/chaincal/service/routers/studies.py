@@ -54,7 +54,7 @@ def _study(dbm: Database, study_id: int) -> tuple[tuple, dict]:
 
     def compute() -> dict:
         groups = [st.StudyGroup(g["name"], [st.StudyCalibration(mem["name"], np.asarray(
-            mem["document"]["H_ccs_rcs"], float), mem["document"]) for mem in g["members"]],
+            mem["result"]["H_ccs_rcs"], float), mem["result"]) for mem in g["members"]],
             g["evaluation_set"], meta={"evaluation_session_id": g["evaluation_session_id"]})
             for g in inp["groups"]]
         ev = {k: b for k, (_, b) in inp["evaluation_sets"].items()}

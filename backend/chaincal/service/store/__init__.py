@@ -23,6 +23,8 @@ from .common import (  # noqa: F401
     latest_by_name,
     load_session,
     load_session_for_write,
+    load_sessions,
+    naive_utc,
     object_frozen,
     object_plates,
     plate_row,
@@ -45,6 +47,7 @@ from .transfer import (  # noqa: F401
     export_bundle,
     import_bundle,
     read_bundle_zip,
+    write_bundle_zip,
 )
 from .sessions import (  # noqa: F401
     _clone_object,
@@ -89,8 +92,10 @@ from .inputs import (  # noqa: F401
 )
 from .results import (  # noqa: F401
     ResultContext,
+    add_result,
     image_source,
     latest_result_id,
+    latest_result_ids,
     result_context,
 )
 from .studies import (  # noqa: F401
@@ -99,4 +104,9 @@ from .studies import (  # noqa: F401
     delete_study,
     list_studies,
     study_inputs,
+)
+from .summaries import (  # noqa: F401
+    fill_summaries,
+    inputs_complete,
+    refresh_sessions,
 )

@@ -11,7 +11,7 @@ from typing import Any
 
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session, selectinload
+from sqlalchemy.orm import Session, selectinload, undefer
 
 from ...bundle import (IMAGE_SUFFIXES, CameraSpec)
 from ...targets import PlateSpec
@@ -56,10 +56,14 @@ def to_mm(value: Iterable[float], units: str, field: str = "value") -> list[floa
     return out
 
 
-def _naive(dt):
+def naive_utc(dt):
+    """A datetime as the store keeps it (naive UTC); None stays None."""
     if dt is None:
         return None
     return dt.astimezone(UTC).replace(tzinfo=None) if dt.tzinfo else dt
+
+
+_naive = naive_utc
 
 
 def check_filename(name: str, field: str) -> str:
@@ -154,9 +158,9 @@ def add_reading(db: Session, *, role: str, point_name: str, value, units: str,
 # ------------------------------------------------------------------------------------------
 # Loading a session
 # ------------------------------------------------------------------------------------------
-def load_session(db: Session, session_id: int) -> m.CalibrationSession:
-    """A session with everything the bundle needs, or 404."""
-    q = (select(m.CalibrationSession).where(m.CalibrationSession.id == session_id).options(
+def _session_loads():
+    """Loader options of a session with everything the bundle needs."""
+    return (
         selectinload(m.CalibrationSession.robot),
         selectinload(m.CalibrationSession.cameras).selectinload(m.SessionCamera.camera),
         selectinload(m.CalibrationSession.captures),
@@ -170,7 +174,12 @@ def load_session(db: Session, session_id: int) -> m.CalibrationSession:
         selectinload(m.CalibrationSession.object).selectinload(m.CalibrationObject.nests),
         selectinload(m.CalibrationSession.object).selectinload(m.CalibrationObject.stereo_images),
         selectinload(m.CalibrationSession.object).selectinload(m.CalibrationObject.readings),
-    ))
+    )
+
+
+def load_session(db: Session, session_id: int) -> m.CalibrationSession:
+    """A session with everything the bundle needs, or 404."""
+    q = select(m.CalibrationSession).where(m.CalibrationSession.id == session_id).options(*_session_loads())
     row = db.scalar(q)
     if row is None:
         raise NotFound(f"no session with id {session_id}", field="session_id")
@@ -225,6 +234,19 @@ def stored_item(rows: list, index: int, expected_id: int | None, what: str):
     if not 0 <= index < len(rows):
         raise NotFound(f"no {what} with index {index}; there are {len(rows)}", field="index")
     return rows[index]
+def load_sessions(db: Session, session_ids: Iterable[int], *, fresh: bool = False) -> list[m.CalibrationSession]:
+    """Several sessions loaded as :func:`load_session` does, in a dozen queries whatever their
+    number (ordered by id; unknown ids are left out). ``fresh``: read the rows again even when
+    the session holds them already (after a flush)."""
+    ids = sorted(set(session_ids))
+    if not ids:
+        return []
+    q = (select(m.CalibrationSession).where(m.CalibrationSession.id.in_(ids))
+         .order_by(m.CalibrationSession.id)
+         .options(undefer(m.CalibrationSession.imported_session_json), *_session_loads()))
+    if fresh:
+        q = q.execution_options(populate_existing=True)
+    return list(db.scalars(q))
 
 
 def is_finalised(db: Session, session_id: int) -> bool:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from ...bundle import (Bundle, parse_session)
@@ -12,6 +12,7 @@ from ...errors import ChaincalError
 from .. import models as m
 from ..db import Database
 from ..errors import Conflict, NotFound
+from ..figures import stored_figures
 from .assemble import bundle_of
 from .common import load_session
 
@@ -57,10 +58,41 @@ def image_source(dbm: Database, image_map: dict[str, int]):
     return ImageSource(fetch)
 
 
+def add_result(db: Session, session_id: int, doc: dict, *, job_id: int | None = None,
+               session_sha256: str, text: str | None = None) -> m.Result:
+    """Insert a computed ``chaincal-result/1`` document of a session with its list figures.
+
+    Parameters
+    ----------
+    doc : the result document; ``text`` its JSON (``json.dumps(doc)`` when not given).
+    job_id : the job it came from (unique: a job yields one result).
+    session_sha256 : SHA-256 of the session.json it was computed from.
+    """
+    text = json.dumps(doc, allow_nan=False) if text is None else text
+    sw = doc.get("software") or {}
+    row = m.Result(session_id=session_id, job_id=job_id, session_sha256=session_sha256,
+                   inputs=doc.get("inputs") or {}, software_name=sw.get("name", "chaincal"),
+                   software_version=str(sw.get("version", "")), H_ccs_rcs=doc["H_ccs_rcs"],
+                   document=text, figures=stored_figures(doc))
+    db.add(row)
+    db.flush()
+    return row
+
+
 def latest_result_id(db: Session, session_id: int) -> int | None:
     """Id of the newest result of a session (None without results)."""
     return db.scalar(select(m.Result.id).where(m.Result.session_id == session_id)
                      .order_by(m.Result.id.desc()).limit(1))
+
+
+def latest_result_ids(db: Session, session_ids) -> dict[int, int]:
+    """Id of the newest result of each of several sessions (one query; sessions without a
+    result are left out)."""
+    ids = set(session_ids) - {None}
+    if not ids:
+        return {}
+    return dict(db.execute(select(m.Result.session_id, func.max(m.Result.id))
+                           .where(m.Result.session_id.in_(ids)).group_by(m.Result.session_id)).all())
 
 
 def result_context(dbm: Database, *, result_id: int | None = None,

@@ -13,7 +13,7 @@ from ..db import Database
 from ..errors import Conflict, Invalid, NotFound
 from .assemble import bundle_of
 from .common import load_session
-from .results import latest_result_id
+from .results import latest_result_ids
 
 
 
@@ -21,7 +21,7 @@ from .results import latest_result_id
 # Studies (revision 0003_studies)
 # ------------------------------------------------------------------------------------------
 def _label(sess: m.CalibrationSession | None, session_id: int) -> str:
-    return (sess.name if sess is not None and sess.name else f"session {session_id}")
+    return _name(sess.name if sess is not None else None, session_id)
 
 
 def create_study(dbm: Database, body: s.StudyCreate) -> int:
@@ -96,32 +96,40 @@ def study_inputs(dbm: Database, study_id: int) -> dict:
     """Everything :func:`chaincal.studies.compute_study` needs, resolved from the store.
 
     Returns ``{"id", "name", "description", "groups": [{"name", "evaluation_set", "members":
-    [{"name", "session_id", "result_id", "document"}], "pending": [...]}], "evaluation_sets":
-    {name: (session_id, Bundle)}, "key": cache key}``. Session members resolve to their newest
-    result; members without a result are listed under ``pending``.
+    [{"name", "session_id", "result_id", "result"}], "pending": [...]}], "evaluation_sets":
+    {name: (session_id, Bundle)}, "key": cache key}``; ``result`` holds what the study reads of a
+    result (``H_ccs_rcs`` and ``inputs``), read from the result rows without their documents.
+    Session members resolve to their newest result; members without a result are listed under
+    ``pending``. The members cost four queries whatever their number; each group's evaluation
+    session is loaded once.
     """
     with dbm.read() as db:
         st = db.scalar(select(m.Study).where(m.Study.id == study_id).options(
             selectinload(m.Study.groups).selectinload(m.StudyGroupRow.members)))
         if st is None:
             raise NotFound(f"no study with id {study_id}", field="study_id")
+        members = [mem for g in st.groups for mem in g.members]
+        latest = latest_result_ids(db, {mem.session_id for mem in members if mem.result_id is None})
+        rids = {mem.result_id if mem.result_id is not None else latest.get(mem.session_id) for mem in members}
+        results = {r.id: r for r in db.execute(select(m.Result.id, m.Result.session_id, m.Result.H_ccs_rcs,
+                                                      m.Result.inputs).where(m.Result.id.in_(rids - {None})))}
+        sids = {mem.session_id for mem in members} | {r.session_id for r in results.values()}
+        names = dict(db.execute(select(m.CalibrationSession.id, m.CalibrationSession.name).where(
+            m.CalibrationSession.id.in_(sids - {None}))).all())
         groups, ev_sets, key = [], {}, [study_id, str(st.updated_at)]
         for g in st.groups:
-            members, pending = [], []
+            out, pending = [], []
             for mem in g.members:
-                rid = mem.result_id if mem.result_id is not None else latest_result_id(db, mem.session_id)
-                sid = mem.session_id
+                rid = mem.result_id if mem.result_id is not None else latest.get(mem.session_id)
                 if rid is None:
-                    sess = db.get(m.CalibrationSession, sid)
-                    pending.append({"session_id": sid, "name": mem.name or _label(sess, sid),
+                    sid = mem.session_id
+                    pending.append({"session_id": sid, "name": mem.name or _name(names.get(sid), sid),
                                     "message": f"session {sid} has no result yet"})
                     continue
-                row = db.get(m.Result, rid)
-                sid = row.session_id
-                sess = db.get(m.CalibrationSession, sid)
-                name = mem.name or f"{_label(sess, sid)} (result {rid})"
-                members.append({"name": name, "session_id": sid, "result_id": rid,
-                                "document": json.loads(row.document)})
+                row = results[rid]
+                name = mem.name or f"{_name(names.get(row.session_id), row.session_id)} (result {rid})"
+                out.append({"name": name, "session_id": row.session_id, "result_id": rid,
+                            "result": {"H_ccs_rcs": row.H_ccs_rcs, "inputs": row.inputs}})
                 key.append(rid)
             ev_name = None
             if g.evaluation_session_id is not None:
@@ -135,8 +143,12 @@ def study_inputs(dbm: Database, study_id: int) -> dict:
                     ev_sets[ev_name] = (g.evaluation_session_id, bundle)
                     key += [g.evaluation_session_id, str(esess.updated_at)]
             groups.append({"name": g.name, "evaluation_set": ev_name,
-                           "evaluation_session_id": g.evaluation_session_id, "members": members,
+                           "evaluation_session_id": g.evaluation_session_id, "members": out,
                            "pending": pending})
         return {"id": st.id, "name": st.name, "description": st.description,
                 "created_at": st.created_at, "groups": groups, "evaluation_sets": ev_sets,
                 "key": tuple(str(k) for k in key)}
+
+
+def _name(name: str | None, session_id: int) -> str:
+    return name or f"session {session_id}"

@@ -218,6 +218,13 @@ def export_bundle(dbm: Database, session_id: int, out) -> str:
         sess = load_session(db, session_id)
         doc, image_map, _ = assemble_bundle(sess)
         name = f"session-{session_id}"
+    write_bundle_zip(dbm, doc, image_map, out)
+    return name + ".zip"
+
+
+def write_bundle_zip(dbm: Database, doc: dict, image_map: dict[str, int], out) -> None:
+    """Write an assembled session (:func:`assemble_bundle`) as a bundle zip into ``out``; the
+    images are read from the store one at a time."""
     with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
         zf.writestr("session.json", json.dumps(doc, indent=2, allow_nan=False) + "\n",
                     compress_type=zipfile.ZIP_DEFLATED)
@@ -226,4 +233,3 @@ def export_bundle(dbm: Database, session_id: int, out) -> str:
                 data = db.scalar(select(m.Image.data).where(m.Image.id == image_id))
             zf.writestr(fname, data)
             del data
-    return name + ".zip"
