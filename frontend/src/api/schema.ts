@@ -623,7 +623,10 @@ export interface paths {
             path?: never;
             cookie?: never;
         };
-        /** List sessions */
+        /**
+         * List sessions, newest first
+         * @description One page of session summaries. Page on with `before_id` set to the last id of a page (keyset: stable while sessions are added), or with `offset`. The `X-Next-Before-Id` header gives the `before_id` of the next page when there is one.
+         */
         get: operations["list_sessions_api_sessions_get"];
         put?: never;
         /** Create a session: robot, cameras, and new plates or an existing object */
@@ -2750,6 +2753,16 @@ export interface components {
              * @description rotation angle of H_ccs_rcs [deg]
              */
             rotation_angle_deg: number;
+            /**
+             * Sigma Rotation Deg
+             * @description 1-sigma of the rotation per CCS axis [deg], when the result gives it
+             */
+            sigma_rotation_deg?: number[] | null;
+            /**
+             * Sigma Translation Mm
+             * @description 1-sigma of the translation per CCS axis [mm], when the result gives it
+             */
+            sigma_translation_mm?: number[] | null;
             /**
              * Solution
              * @description which solution H_ccs_rcs carries
@@ -6463,6 +6476,8 @@ export interface operations {
     list_sessions_api_sessions_get: {
         parameters: {
             query?: {
+                /** @description Only sessions with a smaller id (the last id of the previous page) */
+                before_id?: number | null;
                 /** @description ISO 8601 */
                 created_after?: string | null;
                 /** @description ISO 8601 */

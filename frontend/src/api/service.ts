@@ -53,7 +53,7 @@ export const api = {
   me: () => request<Me>('/api/auth/me'),
   login: (name: string, password: string) => request<Me>('/api/auth/login', { json: { name, password } }),
   logout: () => request<unknown>('/api/auth/logout', { method: 'POST' }),
-  listSessions: (q: { robot_id?: number; robot?: string; state?: string; created_after?: string; created_before?: string; limit?: number } = {}) =>
+  listSessions: (q: { robot_id?: number; robot?: string; state?: string; created_after?: string; created_before?: string; limit?: number; before_id?: number; offset?: number } = {}) =>
     request<SessionSummary[]>(url('/api/sessions', q)),
   getSession: (id: string | number) => request<SessionDetail>(`/api/sessions/${enc(String(id))}`),
   createSession: (body: SessionCreate) => request<SessionDetail>('/api/sessions', { json: body }),

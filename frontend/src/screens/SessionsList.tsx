@@ -1,10 +1,21 @@
-/** Past calibrations: filter by robot, date and state; open any one read-only, or continue one. */
+/** Past calibrations: filter by robot, date and state (on the server); open any one read-only, or
+ * continue one. The list comes a page of PAGE rows at a time, newest first; "More" asks for the
+ * next page after the last row shown (keyset paging), so the wizard never asks for everything. */
 import { useEffect, useMemo, useState } from 'react';
 import { ApiError } from '../api/client';
 import { api, type RobotOut, type SessionSummary } from '../api/service';
 import { Badge, Card, FileButton, Msg } from '../components/ui';
 import { navigate } from '../route';
 import { fmt } from '../lib/units';
+
+/** Rows per page of the sessions list. */
+export const PAGE = 50;
+
+/** One page of sessions older than `beforeId` (all when undefined), and whether more follow. */
+async function fetchPage(query: Parameters<typeof api.listSessions>[0], beforeId?: number) {
+  const r = await api.listSessions({ ...query, limit: PAGE + 1, before_id: beforeId });
+  return { rows: r.slice(0, PAGE), more: r.length > PAGE };
+}
 
 const STATES = ['draft', 'ready', 'queued', 'running', 'computed', 'failed', 'finalised'] as const;
 
@@ -20,6 +31,8 @@ export function SessionsList() {
   const [from, setFrom] = useState('');
   const [to, setTo] = useState('');
   const [rows, setRows] = useState<SessionSummary[] | null>(null);
+  const [more, setMore] = useState(false);
+  const [loadingMore, setLoadingMore] = useState(false);
   const [error, setError] = useState<string | null>(null);
   const [importMsg, setImportMsg] = useState<{ kind: 'ok' | 'error'; text: string } | null>(null);
   const [busy, setBusy] = useState(false);
@@ -38,11 +51,32 @@ export function SessionsList() {
   useEffect(() => {
     let live = true;
     setError(null);
-    api.listSessions(query).then((r) => live && setRows(r)).catch((e) => live && setError(e instanceof ApiError ? e.message : String(e)));
+    fetchPage(query)
+      .then((p) => {
+        if (!live) return;
+        setRows(p.rows);
+        setMore(p.more);
+      })
+      .catch((e) => live && setError(e instanceof ApiError ? e.message : String(e)));
     return () => {
       live = false;
     };
   }, [query]);
+
+  const loadMore = async () => {
+    if (!rows?.length) return;
+    setLoadingMore(true);
+    setError(null);
+    try {
+      const p = await fetchPage(query, rows[rows.length - 1].id);
+      setRows([...rows, ...p.rows]);
+      setMore(p.more);
+    } catch (e) {
+      setError(e instanceof ApiError ? e.message : String(e));
+    } finally {
+      setLoadingMore(false);
+    }
+  };
 
   return (
     <div data-testid="screen-sessions">
@@ -89,7 +123,9 @@ export function SessionsList() {
                 try {
                   const r = await api.importBundle(f);
                   setImportMsg({ kind: 'ok', text: `Imported ${f.name} as session ${r.session_id}.` });
-                  setRows(await api.listSessions(query));
+                  const p = await fetchPage(query);
+                  setRows(p.rows);
+                  setMore(p.more);
                 } catch (e) {
                   setImportMsg({ kind: 'error', text: e instanceof ApiError ? e.message : String(e) });
                 } finally {
@@ -136,6 +172,18 @@ export function SessionsList() {
                 ))}
               </tbody>
             </table>
+          </div>
+        )}
+        {rows && rows.length > 0 && (
+          <div className="row">
+            <span className="muted" data-testid="sessions-count">
+              {rows.length} session{rows.length === 1 ? '' : 's'} shown{more ? ', newest first' : ''}
+            </span>
+            {more && (
+              <button type="button" className="btn" data-testid="sessions-more" disabled={loadingMore} onClick={loadMore}>
+                {loadingMore ? 'Loading…' : `Show ${PAGE} more`}
+              </button>
+            )}
           </div>
         )}
       </Card>
