@@ -206,6 +206,8 @@ def test_export_and_report_commands(bundle_copy, tmp_path):
     assert rc == 0, err
     files = {Path(l).name for l in out.split()}
     assert any(f.endswith("_transforms.yml") for f in files) and "robot_camera_info.yaml" in files
+    scene = [f for f in files if f.endswith("_scene.html")]  # the 3D scene page, as the service's download
+    assert len(scene) == 1 and "window.__VISER_EMBED_DATA__" in (tmp_path / "x" / scene[0]).read_text()
     yml = next((tmp_path / "x").glob("*_transforms.yml"))
     fs = cv2.FileStorage(str(yml), cv2.FILE_STORAGE_READ)
     r = json.loads((tmp_path / "r.json").read_text())

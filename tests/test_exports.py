@@ -8,6 +8,7 @@ import math
 import shutil
 import subprocess
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -279,6 +280,34 @@ def test_camera_info_yaml_roundtrip():
     assert imports.read_camera_info_yaml(yaml.safe_dump(msg)).camera["K"][0][0] == 500
     with pytest.raises(imports.ImportFormatError, match="equidistant"):
         imports.read_camera_info_yaml(yaml.safe_dump(dict(msg, distortion_model="equidistant")))
+
+
+ECHO = Path(__file__).parent / "data" / "ros2_echo_camera_info.yaml"
+
+
+def test_camera_info_from_ros2_topic_echo():
+    """`ros2 topic echo --once /camera_info > ci.yaml` (header, k/d/r/p lists, roi, a closing '---'):
+    the message is read and the note says the first of the stream was taken; a longer echo
+    stream gives its first message."""
+    text = ECHO.read_text()
+    assert text.rstrip().endswith("---")
+    with pytest.raises(yaml.YAMLError, match="expected a single document"):
+        yaml.safe_load(text)  # what the import tripped over
+    imp = imports.read_camera_file(text, "ci.yaml")
+    assert imp.source_format == "ros-camera-info"
+    assert (imp.camera["width"], imp.camera["height"]) == (1280, 720)
+    np.testing.assert_allclose(imp.camera["K"], [[912.1234130859375, 0, 645.9683837890625],
+                                                 [0, 911.1591796875, 372.0396728515625], [0, 0, 1]])
+    assert imp.camera["dist"][0] == pytest.approx(-0.05614006519317627) and len(imp.camera["dist"]) == 5
+    assert imp.notes == ["ci.yaml is a stream of 1 message (ros2 topic echo layout, '---' after each); "
+                         "the first was taken"]
+    second = text.replace("height: 720\nwidth: 1280", "height: 480\nwidth: 640")
+    imp2 = imports.read_camera_info_yaml(text + second, "stream.yaml")
+    assert imp2.camera["width"] == 1280 and "stream of 2 messages" in imp2.notes[0]
+    # a plain single-document file has no note
+    assert imports.read_camera_info_yaml(exports.camera_info_yaml(CAMERA, "robot").content).notes == []
+    with pytest.raises(imports.ImportFormatError, match="YAML mapping"):
+        imports.read_camera_info_yaml("---\n---\n", "empty.yaml")
 
 
 def test_metrics_csv(result):

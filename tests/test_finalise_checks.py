@@ -4,7 +4,9 @@ report carry. Against a real uvicorn server and SQLite file."""
 
 from __future__ import annotations
 
+import hashlib
 import json
+import re
 import shutil
 import subprocess
 
@@ -34,13 +36,37 @@ def metres_folder(clean_folder, tmp_path_factory):
     return out
 
 
+def _page1(client, sid) -> str:
+    pdf = client.get(f"/api/sessions/{sid}/downloads/report", timeout=600)  # the report detects every image
+    assert pdf.status_code == 200, pdf.text
+    out = subprocess.run(["pdftotext", "-layout", "-f", "1", "-l", "1", "-", "-"], input=pdf.content,
+                         capture_output=True, check=True).stdout.decode()
+    return " ".join(out.split())
+
+
 def test_clean_result_finalises_without_reason(client, clean_folder):
     sid, result = import_and_run(client, zip_folder(clean_folder))
     assert result["solution"] == "adjusted" and result["sequential"]["H_ccs_rcs"]
     assert result["checks"] and not [c for c in result["checks"] if c["status"] == "fail"]
+    rid = result_id(client, sid)
+    # page 1 of a report printed before the sign-off: the ids, the hash of the document, not finalised
+    doc = client.get(f"/api/results/{rid}/downloads/result").json()
+    text = json.dumps(doc, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    sha = hashlib.sha256(text.encode()).hexdigest()
+    page = _page1(client, sid)
+    assert f"session id {sid} result id {rid} result document sha256 {sha}" in page, page[:800]
+    assert "finalisation NOT FINALISED" in page and "reviewer" not in page
+    assert "operator (ran the calibration) local user (no accounts set up)" in page
     r = client.post(f"/api/sessions/{sid}/finalise", json={})
     assert r.status_code == 200, r.text
-    assert r.json()["finalised"]["override_reason"] is None
+    fin = r.json()["finalised"]
+    assert fin["override_reason"] is None
+    # ... and after it: when, who ran it, who signed it, no override; the same document hash
+    page = _page1(client, sid)
+    assert f"result document sha256 {sha}" in page and "NOT FINALISED" not in page
+    assert re.search(r"finalisation FINALISED at " + re.escape(fin["finalised_at"][:19]), page), page[:900]
+    assert "reviewer (signed off) local user (no accounts set up)" in page
+    assert "override reason none (no failing check overridden)" in page
 
 
 def test_failing_checks_need_an_override_reason(client, metres_folder):

@@ -8,6 +8,8 @@ nest; e_perp against distance.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import re
 import shutil
 import subprocess
@@ -15,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from chaincal.report import calibration_report, study_report
 from chaincal.report_figures import PLATE_COLOURS, image_residuals, plate_colour
@@ -29,7 +32,11 @@ CHECKS = [{"id": "registration.max", "status": "pass", "message": "nest residual
           {"id": "capture.rms", "status": "warn", "message": "capture RMS above 0.1 px",
            "field": "captures[0].rms_px", "value": 0.145, "limit": 0.1, "unit": "px"},
           {"id": "chain.length", "status": "fail", "message": "chain longer than planned",
-           "field": "calibration_object.n_links", "value": 2, "limit": 1, "unit": ""}]
+           "field": "calibration_object.n_links", "value": 2, "limit": 1, "unit": ""},
+          {"id": "plate.corners", "status": "pass", "message": "few corners", "field": None, "value": 6.0,
+           "limit": 6, "unit": "corners"},
+          {"id": "tracker.range", "status": "pass", "message": "far", "field": "tracker.range_mm",
+           "value": 160000.0, "limit": 160000.0, "unit": "mm"}]
 
 
 def _render(pdf: bytes, stem: str, dpi: int = 60) -> tuple[str, list[Path], str]:
@@ -78,6 +85,10 @@ def test_calibration_report(inputs):
     for c in CHECKS:
         assert re.search(rf"{c['status'].upper()}\s+{re.escape(c['id'])}: {re.escape(c['message'])} \(", page1), c["id"]
     assert "(captures[0].rms_px = 0.1450 px, limit 0.1000 px)" in page1
+    # counts without decimals, a check without a field without "- ="
+    assert "(calibration_object.n_links = 2, limit 1)" in page1
+    assert "plate.corners: few corners (6 corners, limit 6 corners)" in page1 and "- =" not in page1
+    assert "(tracker.range_mm = 160000 mm" in page1 and "160000.0000" not in page1
     # numbers of the tables: registration RMS, e_perp mean in mm
     reg = result["calibration_object"]["registration"]
     assert f"{reg['rms_mm']:.4f}" in text
@@ -89,6 +100,9 @@ def test_calibration_report(inputs):
     assert "tracker registration" in text and "chain link P0-P1" in text
     assert f"{adj['sigmas']['H_ccs_rcs']['translation_mm'][2]:.3f}" in text
     assert "Plate print scale (printed / nominal size)" in text
+    assert "With 3 nests the residuals lie in the plane of the nests" in text
+    assert "Correlation matrix of the camera pose on the robot (RCS axes)" in text
+    assert re.search(r"in sigma(\s+-?[0-9.]+){6}", text) and "6-D distance with the correlations" in text
     for p, b in adj["plate_scale"].items():  # held at nominal by default: 0 off, the sigma it would have
         assert re.search(rf"{p}\s+\+0\.000\s+-\s+held \(nominal\)\s+{100 * b['sigma_if_estimated']:.3f}", text), p
     # the per-image pages make the report longer than without images
@@ -151,3 +165,58 @@ def test_report_without_bundle(inputs):
     assert re.search(r"solution\s+sequential \(sequential chain, as in the paper\)", page1)
     assert "Why: result written before the solution was chosen" in page1
     assert "no checks recorded (result written before checks existed)" in page1
+
+
+def _rpy_deg(R):
+    return np.degrees(Rotation.from_matrix(R).as_euler("xyz"))  # extrinsic x, y, z: R = Rz Ry Rx
+
+
+def test_page1_is_a_signable_summary(inputs):
+    """Page 1: the verdict, the ids and the document hash, the sign-off (or "not finalised"), the
+    camera pose on the robot with its sigma in base_link axes: x y z from H_rcs_ccs, roll pitch yaw
+    from scipy's extrinsic xyz angles, the angle sigmas against a Monte Carlo of the covariance."""
+    base = inputs["results"]["Scene A"][0]
+    result = dict(base, checks=CHECKS)
+    sign = {"session_id": 17, "result_id": 42, "operator": "ana", "reviewer": "ben"}
+    text_doc = json.dumps({k: v for k, v in result.items() if k != "finalisation"}, sort_keys=True,
+                          separators=(",", ":"), ensure_ascii=False)
+    sha = hashlib.sha256(text_doc.encode()).hexdigest()
+    _, _, page1 = _render(calibration_report(result, sign_off=sign), "calibration-page1")
+    flat = " ".join(page1.split())
+    assert "FAILED CHECKS: 1 of 5 checks fail, 1 warn (chain.length)" in flat
+    assert f"session id 17 result id 42 result document sha256 {sha}" in flat
+    assert "finalisation NOT FINALISED" in flat and "operator (ran the calibration) ana" in flat
+    assert "reviewer" not in flat  # nobody signed yet
+    H = np.asarray(result["H_rcs_ccs"], float)
+    C = np.asarray(result["adjusted"]["covariance"]["H_rcs_ccs"]["matrix"], float)
+    s = np.sqrt(np.diag(C))
+    for a, v, sg in zip("xyz", H[:3, 3], s[3:]):
+        assert re.search(rf"{a} \(mm\)\s+{v:.3f}\s+{sg:.3f}\s+along base_link {a}", page1), a
+    rng = np.random.default_rng(3)
+    d = rng.multivariate_normal(np.zeros(6), C, 20000)
+    mc = np.array([_rpy_deg(Rotation.from_rotvec(np.radians(x[:3])).as_matrix() @ H[:3, :3]) for x in d])
+    mc = (mc - _rpy_deg(H[:3, :3]) + 180) % 360 - 180
+    for name, ax, v, sg in zip(("roll", "pitch", "yaw"), "xyz", _rpy_deg(H[:3, :3]), mc.std(axis=0)):
+        m = re.search(rf"{name} \(deg\)\s+(-?[0-9.]+)\s+([0-9.]+)\s+about base_link {ax}", page1)
+        assert m and float(m.group(1)) == pytest.approx(v, abs=1e-4), name
+        assert float(m.group(2)) == pytest.approx(sg, rel=0.03), name
+    assert "R = Rz(yaw) Ry(pitch) Rx(roll) (ROS / URDF rpy)" in flat and "in base_link (RCS) axes" in flat
+    # the matrices are not on page 1 any more, and their mm have 3 decimals like the sigma
+    assert "H_ccs_rcs = [" not in page1
+
+    fin = {"finalised_at": "2026-05-04T10:11:12Z", "note": "bench A", "override_reason": "chain planned longer"}
+    _, _, page1 = _render(calibration_report(dict(result, finalisation=fin), sign_off=sign), "calibration-signed")
+    flat = " ".join(page1.split())
+    assert f"result document sha256 {sha}" in flat  # the sign-off does not change the document's hash
+    assert "finalisation FINALISED at 2026-05-04T10:11:12Z" in flat
+    assert "reviewer (signed off) ben" in flat and "override reason chain planned longer" in flat
+    assert "note bench A" in flat and "NOT FINALISED" not in flat
+
+
+def test_page1_verdicts():
+    from chaincal.report_summary import verdict
+
+    ok = {"id": "a", "status": "pass"}
+    assert verdict([ok, ok]) == ("pass", "PASS: all 2 checks pass")
+    assert verdict([ok, {"id": "w", "status": "warn"}])[0] == "warn"
+    assert verdict([])[0] == "none"

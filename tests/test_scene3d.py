@@ -81,7 +81,8 @@ def test_websocket_client_receives_scene(session):
         assert info["frustums"] == 3 and info["plates"] == 3 and info["rays"] == 30 and info["nests"] == 3
         want = {"/tcs", "/captures/0/rcs", "/captures/0/ccs", "/plates/P0/frame", "/plates/P2/frame",
                 "/chain/0/acs", "/chain/1/acs", "/chain/0/frustum", "/captures/0/frustum", "/evaluation/rays",
-                "/nests/plate/r", "/nests/tracker/r", "/captures/0/reflector", "/evaluation/reference"}
+                "/nests/plate/r", "/nests/tracker/r", "/captures/0/reflector", "/evaluation/reference",
+                "/labels/plates/P0/frame", "/labels/evaluation/reference"}  # labels are laid out last
         msgs = asyncio.run(_receive_scene(server.get_port(), want))
     finally:
         server.stop()
@@ -93,12 +94,13 @@ def test_websocket_client_receives_scene(session):
     assert not missing, f"not received: {sorted(missing)}"
     labels = {m["props"]["text"] for m in msgs if m.get("type") == "LabelMessage"}
     assert {"TCS", "RCS", "CCS", "PCS P0", "PCS P1", "PCS P2", "ACS_1", "ACS_2", "reference point"} <= labels
-    # Labels do not print over each other: every two are at least the separation apart (the
+    # Labels do not print over each other in the initial view: their boxes (px) are disjoint (the
     # nodes of the skipped ones are still drawn), and only the placed ones were sent.
-    placed = np.asarray(list(info["labels"].values()), float)
-    gaps = np.linalg.norm(placed[:, None] - placed[None], axis=2) + np.eye(len(placed)) * 1e9
-    assert gaps.min() >= info["label_sep_m"] >= 0.05, (gaps.min(), info["label_sep_m"])
-    assert labels == set(info["labels"]), (labels ^ set(info["labels"]))
+    boxes = list(info["label_boxes_px"].values())
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1:]:
+            assert a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1], (a, b)
+    assert labels == set(info["labels"]) and set(info["label_boxes_px"]) <= labels, (labels ^ set(info["labels"]))
     assert "/nests/plate/r" in by_name  # a nest whose label was left out is still drawn
     fr = next(m for m in by_name["/captures/0/frustum"] if m.get("type") == "CameraFrustumMessage")
     assert fr["props"].get("_image_data") is not None  # the thumbnail travels with the frustum
@@ -169,9 +171,10 @@ def _embedded_messages(html: str) -> list[dict]:
     return [msg for _, msg in msgspec.msgpack.decode(data[8:8 + n])["messages"]]
 
 
-def test_scene_html_framed_on_the_setup(session):
-    """The page's initial camera looks at the centre of the set-up and every frame, the TCS
-    origin and the reference point project inside a 16:10 and a square window."""
+def test_scene_html_framed_on_the_plates_and_cameras(session):
+    """The page's initial camera looks at the centre of the plates and cameras, which all project
+    inside a 16:10 and a 5:4 window and span most of it; the far-away TCS origin is not
+    framed: an arrow points to it."""
     bundle, result, images, _ = session
     msgs = _embedded_messages(scene_html(bundle, result, None))
     last = {}
@@ -182,34 +185,36 @@ def test_scene_html_framed_on_the_setup(session):
     fov = float(last["SetCameraFovMessage"]["fov"])
     assert last["SetCameraUpDirectionMessage"]["position"] == [0.0, 0.0, 1.0]  # z up (TCS is levelled)
     assert all(last[k]["initial"] for k in ("SetCameraPositionMessage", "SetCameraLookAtMessage"))
-    # the set-up, computed here: plate corners, chain cameras, robot frames and reflector, reference point (m)
+    # plate corners, chain cameras, robot cameras, computed here (m)
     fr = session_frames(bundle, result)
-    setup = []
+    pts = []
     for p, H in fr["plates"].items():
         w, h = bundle.plates[p].size_mm
         for c in ([0, 0, 0], [w, 0, 0], [0, h, 0], [w, h, 0]):
-            setup.append(H[:3, :3] @ c + H[:3, 3])
-    setup += [a[:3, 3] for a in fr["acs"]]
-    for c in fr["captures"]:
-        setup += [c["H_tcs_rcs"][:3, 3], c["H_tcs_ccs"][:3, 3], c["reflector_tcs"]]
-    ref = np.asarray(bundle.evaluation.reference_point_tcs, float)
-    setup = np.array(setup + [ref]) * MM
-    centre = (setup.min(0) + setup.max(0)) / 2
+            pts.append(H[:3, :3] @ c + H[:3, 3])
+    pts += [a[:3, 3] for a in fr["acs"]] + [c["H_tcs_ccs"][:3, 3] for c in fr["captures"]]
+    pts = np.array(pts) * MM
+    centre = (pts.min(0) + pts.max(0)) / 2
     np.testing.assert_allclose(look, centre, atol=1e-9)
-    # every frame of the scene, the TCS origin and the reference point inside the view
-    frames = [np.zeros(3), ref * MM] + [H[:3, 3] * MM for H in fr["plates"].values()] + list(setup)
     f = (look - pos) / np.linalg.norm(look - pos)
     r = np.cross(f, [0, 0, 1.0])
     r /= np.linalg.norm(r)
     u = np.cross(r, f)
-    for W, Hh in ((1280, 800), (800, 800)):
+    for W, Hh in ((1280, 800), (1000, 800)):
         fpx = Hh / 2 / np.tan(fov / 2)
-        for p in frames:
+        xy = []
+        for p in pts:
             q = p - pos
             z = q @ f
             x, y = W / 2 + fpx * (q @ r) / z, Hh / 2 - fpx * (q @ u) / z
             assert z > 0 and 0 <= x <= W and 0 <= y <= Hh, (W, Hh, p, x, y)
-    # not framed on a far-away point of view: the set-up fills a good part of the square window
-    fpx = 400 / np.tan(fov / 2)
-    xs = [(p - pos) @ r / ((p - pos) @ f) * fpx for p in frames]
-    assert max(xs) - min(xs) > 0.5 * 800
+            xy.append((x, y))
+        xy = np.array(xy)
+        # framed on them: they span most of the window's width or height
+        assert max(np.ptp(xy[:, 0]) / W, np.ptp(xy[:, 1]) / Hh) > 0.6, (W, np.ptp(xy, axis=0))
+    # the TCS origin is metres away: not framed, but pointed at
+    assert np.linalg.norm(centre) > np.ptp(pts, axis=0).max()
+    names = {m.get("name") for m in msgs}
+    assert "/tcs_direction" in names
+    texts = [m["props"]["text"] for m in msgs if m.get("type") == "LabelMessage"]
+    assert f"TCS origin {np.linalg.norm(centre):.1f} m" in texts

@@ -69,6 +69,10 @@ class CheckSettings:
     shot_offset_frac : the reference point may project this far (fraction of the image diagonal)
         from the tapped point of a shot; ``shot_max_e_perp_mm`` from its line of sight.
     tracker_range_mm : farthest a tracker reading can be from the tracker.
+    weak_link_corners, weak_link_fraction, weak_link_ippe_ratio : a plate of a chain image seen
+        with fewer corners than ``weak_link_corners``, less than ``weak_link_fraction`` of its
+        corners, and a second IPPE solution less than ``weak_link_ippe_ratio`` times worse (its
+        tilt barely determined; 1.5 stops the run) makes a weak link (a warning).
     """
 
     robot_size_mm: float = 2500.0
@@ -79,6 +83,9 @@ class CheckSettings:
     shot_offset_frac: float = 0.05
     shot_max_e_perp_mm: float = 50.0
     tracker_range_mm: float = 160000.0
+    weak_link_corners: int = 20
+    weak_link_fraction: float = 1.0 / 3.0
+    weak_link_ippe_ratio: float = 10.0
 
 
 def _num(v) -> float | None:
@@ -194,7 +201,7 @@ def reflector_rcs_checks(reflector_rcs: np.ndarray, H_rcs_ccs: np.ndarray,
                      f"the robot camera centre is {c:.0f} mm from the RCS origin"
                      + ("" if ok else f", more than a robot's size ({robot_size_mm:.0f} mm); check the lever "
                                       "arm robot.reflector_rcs and the units of the robot pose readings"),
-                     field, c, robot_size_mm, "mm"))
+                     None, c, robot_size_mm, "mm"))  # computed (H_rcs_ccs), not an input field
     return out
 
 
@@ -492,6 +499,47 @@ def pose_checks(poses: Sequence[tuple[str, str, object]], link_rms_warn_px: floa
                      "no plate pose is ambiguous (the second IPPE solution reprojects "
                      + (f"at least {worst_ratio:.1f} times worse)" if math.isfinite(worst_ratio) else "far worse)"),
                      None, worst_ratio if math.isfinite(worst_ratio) else None, ippe_ratio, "ratio"))
+    return out
+
+
+def weak_link_checks(poses: Sequence[tuple[str, str, object]], plate_corners: dict[str, int],
+                     settings: CheckSettings) -> list[Check]:
+    """Chain links whose plate pose rests on a small part of its plate or is nearly ambiguous.
+
+    A chain image carries every plate beyond it: a plate seen with few of its corners, in one
+    patch, gives a pose whose tilt and distance are poorly known, and the error reaches the
+    robot camera undiminished (the sequential chain uses that one image). The other checks pass
+    such a view (enough corners for a pose, an IPPE margin above the hard limit).
+
+    Parameters
+    ----------
+    poses : (field, description, :class:`~chaincal.targets.PlatePose`) per plate pose; only the
+        chain images' (field ``chain[i]``) are tested.
+    plate_corners : chessboard corners per plate (``PlateSpec.n_corners``).
+    """
+    out = []
+    fewest = None
+    for field, what, pp in poses:
+        if not field.startswith("chain["):
+            continue
+        total = plate_corners.get(pp.plate) or 0
+        frac = pp.n / total if total else 1.0
+        ratio = pp.alt_rms_px / pp.rms_px if pp.rms_px > 0 and math.isfinite(pp.alt_rms_px) else math.inf
+        fewest = frac if fewest is None else min(fewest, frac)
+        if (pp.n < settings.weak_link_corners and frac < settings.weak_link_fraction
+                and ratio < settings.weak_link_ippe_ratio):
+            out.append(Check("chain.weak_link", "warn",
+                             f"{what}: plate {pp.plate} is seen with only {pp.n} of its {total} corners "
+                             f"({100 * frac:.0f} %) and its second IPPE solution reprojects only {ratio:.1f} times "
+                             f"worse (its tilt is barely determined): a weak link, every plate after it in the chain "
+                             f"inherits its uncertainty; retake the image with more of {pp.plate} in view "
+                             f"(at least {settings.weak_link_corners} corners or a third of the plate)",
+                             field, pp.n, settings.weak_link_corners, "corners"))
+    if not out and fewest is not None:
+        out.append(Check("chain.weak_link", "pass",
+                         f"every plate of a chain image is seen with at least {settings.weak_link_corners} corners, "
+                         f"a third of the plate, or a clear IPPE margin (fewest: {100 * fewest:.0f} % of a plate)",
+                         None, None, None, None))
     return out
 
 

@@ -270,19 +270,14 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def _optional_bundle(path: str | None):
-    """The validated bundle at ``path`` (folder or zip), or None when no path is given."""
-    if not path:
-        return None
-    from .bundle import load_bundle
-    return load_bundle(path).bundle
-
-
 def cmd_export(args) -> int:
     from .exports import all_exports
 
+    from .bundle import load_bundle
+
     doc = _read_result(args.result)
-    bundle = _optional_bundle(args.bundle)
+    lb = load_bundle(args.bundle) if args.bundle else None
+    bundle = lb.bundle if lb else None
     cameras = {k: v.model_dump() for k, v in bundle.cameras.items()} if bundle else None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -291,9 +286,15 @@ def cmd_export(args) -> int:
                          skipped=skipped):
         (out / e.filename).write_bytes(e.to_bytes())
         print(out / e.filename)
+    if lb is not None and not args.no_scene:
+        from .exports import scene_page
+
+        e = scene_page(lb.bundle, doc, lb.images)
+        (out / e.filename).write_bytes(e.to_bytes())
+        print(out / e.filename)
     if bundle is None:
-        skipped.append("no camera intrinsics files (OpenCV YAML, camera_info): the result holds no "
-                       "cameras; give the bundle with --bundle DIR for them")
+        skipped.append("no camera intrinsics files (OpenCV YAML, camera_info) and no 3D scene page "
+                       "(<name>_scene.html): the result holds no cameras; give the bundle with --bundle DIR for them")
     for why in skipped:
         print(f"chaincal: note: {why}", file=sys.stderr)
     return 0
@@ -387,8 +388,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
     p = sub.add_parser("export", help="write every download of a result (OpenCV, ROS 2, URDF, HALCON, CSV)")
     p.add_argument("result", metavar="RESULT.json")
-    p.add_argument("--bundle", help="the bundle, for camera intrinsics files")
+    p.add_argument("--bundle", help="the bundle, for the camera intrinsics files and the 3D scene page")
     p.add_argument("--out", required=True, help="folder for the files")
+    p.add_argument("--no-scene", action="store_true", help="leave out the 3D scene page (<name>_scene.html)")
     p.add_argument("--parent-frame", default="base_link", help="ROS/URDF parent frame (the robot, RCS)")
     p.add_argument("--child-frame", default="camera_optical_frame", help="ROS/URDF child frame (CCS)")
     p.set_defaults(func=cmd_export)

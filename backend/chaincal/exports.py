@@ -529,3 +529,12 @@ def all_exports(result: Mapping[str, Any], cameras: Mapping[str, Any] | None = N
     else:
         skipped.append("no metrics CSV: the result has no evaluation (no reference point and shots)")
     return out
+
+
+def scene_page(bundle, result: Mapping[str, Any], images=None) -> Export:
+    """The session's 3D view as a self-contained HTML page (:func:`chaincal.scene3d.scene_html`;
+    needs the bundle the result was computed from, and viser)."""
+    from .scene3d import scene_html
+
+    return Export(scene_html(bundle, result, images), f"{_slug(result.get('name'))}_scene.html",
+                  "text/html; charset=utf-8")

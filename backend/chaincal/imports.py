@@ -448,17 +448,27 @@ def read_camera_info_yaml(text: str | bytes, file: str = "camera_info.yaml") -> 
     """A ROS ``camera_info`` YAML file (camera_calibration_parsers layout, or a ROS 2
     ``sensor_msgs/CameraInfo`` message dump with ``width``, ``height``, ``k``, ``d``) as a camera spec.
 
+    A ``ros2 topic echo`` dump is a stream of YAML documents, each message followed by a ``---``
+    line (``--once`` writes one message and its ``---``): the first message is taken and a note
+    says so (``CameraImport.notes``).
+
     ``distortion_model`` must be ``plumb_bob`` or ``rational_polynomial`` (``equidistant``
     fisheye cameras are refused).
     """
     import yaml
 
     try:
-        doc = yaml.safe_load(text)
+        docs = list(yaml.safe_load_all(text))
     except yaml.YAMLError as e:
         raise ImportFormatError(f"not valid YAML ({e})", file=file) from None
+    messages = [d for d in docs if d is not None]
+    doc = messages[0] if messages else None
     if not isinstance(doc, dict):
         raise ImportFormatError("camera_info must be a YAML mapping", file=file)
+    notes = []
+    if len(docs) > 1:  # `ros2 topic echo` ends every message with a '---' line
+        notes.append(f"{file} is a stream of {len(messages)} message{'s' if len(messages) != 1 else ''} "
+                     "(ros2 topic echo layout, '---' after each); the first was taken")
 
     def mat(*keys):
         for k in keys:
@@ -484,7 +494,7 @@ def read_camera_info_yaml(text: str | bytes, file: str = "camera_info.yaml") -> 
         raise ImportFormatError("camera_matrix must have 9 numbers, distortion_coefficients numbers", file=file) from None
     spec = {"model": "opencv", "width": int(W), "height": int(H), "K": Karr.tolist(), "dist": Darr.tolist(),
             "source": f"ROS camera_info {doc.get('camera_name') or file}"}
-    return CameraImport(_validate_spec(spec, file), "ros-camera-info")
+    return CameraImport(_validate_spec(spec, file), "ros-camera-info", notes=notes)
 
 
 def read_camera_file(data: str | bytes, filename: str = "camera") -> CameraImport:

@@ -49,6 +49,7 @@ class ReportWriter:
         self.page_no = 0
         self.fig = None
         self.y = 0.0
+        self.pending: list[tuple[str, float, float]] = []  # headings waiting for what follows them
         self.new_page()
 
     # ---- pages
@@ -71,8 +72,16 @@ class ReportWriter:
         self.pdf.savefig(self.fig)
 
     def _need(self, inches: float) -> None:
-        if self.y - inches < MARGIN:
+        """Room for ``inches`` of content and the headings before it (a heading is never left at
+        the foot of a page: it is drawn with the first thing that follows it)."""
+        head = sum(gap + size / 72 * 1.5 for _, size, gap in self.pending)
+        if self.y - inches - head < MARGIN:
             self.new_page()
+        pending, self.pending = self.pending, []
+        for s, size, gap in pending:
+            self.y -= gap if self.y < A4[1] - MARGIN else 0.0
+            self._text(s, size=size, weight="bold", family="sans-serif")
+            self.y -= size / 72 * 1.5
 
     def _text(self, s: str, size: float = 7.5, weight: str = "normal", family: str = "monospace",
               color: str = "black", indent: float = 0.0) -> None:
@@ -82,11 +91,22 @@ class ReportWriter:
 
     # ---- flow
     def heading(self, s: str, level: int = 1) -> None:
+        """A heading, kept on the page of the first line, table or figure after it."""
         size = {0: 15, 1: 11.5, 2: 9}[level]
-        self._need(0.5 + (0.6 if level < 2 else 0.3))
-        self.y -= 0.12 if level else 0.0
-        self._text(s, size=size, weight="bold", family="sans-serif")
-        self.y -= size / 72 * 1.5
+        self.pending.append((s, size, 0.12 if level else 0.0))
+
+    def banner(self, s: str, colour: str) -> None:
+        """One line of bold white text on a full-width coloured band (the verdict)."""
+        h = 0.32
+        self._need(h + 0.08)
+        from matplotlib.patches import Rectangle
+
+        self.fig.patches.append(Rectangle((MARGIN / A4[0], (self.y - h) / A4[1]), (A4[0] - 2 * MARGIN) / A4[0],
+                                          h / A4[1], transform=self.fig.transFigure, facecolor=colour,
+                                          edgecolor="none"))
+        self.fig.text((MARGIN + 0.12) / A4[0], (self.y - h / 2) / A4[1], s, fontsize=10, weight="bold",
+                      family="sans-serif", color="white", va="center", parse_math=False)
+        self.y -= h + 0.1
 
     def para(self, s: str, width: int = 110, color: str = "black") -> None:
         for line in textwrap.wrap(s, width) or [""]:
@@ -138,14 +158,23 @@ class ReportWriter:
         ax.set_axis_off()
         self.y -= height + 0.12
 
-    def matrix(self, name: str, H: Any) -> None:
+    def matrix(self, name: str, H: Any, nd: int = 6, nd_last: int | None = None) -> None:
+        """A matrix, ``nd`` decimals; ``nd_last`` for the last column (the mm of a 4x4 transform)."""
         H = np.asarray(H, float)
+        n = H.shape[1]
+        nl = nd if nd_last is None else nd_last
+
+        def cell(j, v):
+            return f"{v:14.{nl if j == n - 1 else nd}f}"
+
         rows = [f"{name} = [" if i == 0 else " " * (len(name) + 4) for i in range(H.shape[0])]
-        self.lines([r + "  ".join(f"{v:14.6f}" for v in H[i]) + (" ]" if i == H.shape[0] - 1 else "")
+        self.lines([r + "  ".join(cell(j, v) for j, v in enumerate(H[i])) + (" ]" if i == H.shape[0] - 1 else "")
                     for i, r in enumerate(rows)])
         self.y -= 0.06
 
     def close(self) -> bytes:
+        if self.pending:
+            self._need(0.0)
         self._finish_page()
         self.pdf.close()
         return self.buf.getvalue()

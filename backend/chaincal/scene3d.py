@@ -4,7 +4,8 @@
 ``viser.ViserServer``, or ``client.scene`` of one connected client), in the **tracker frame TCS**
 (levelled, z up), in **metres** (viser's unit; chaincal's mm are divided by 1000):
 
-- frames with labels: ``TCS``, ``RCS`` and ``CCS`` (per robot capture), ``P0``..``Pn``
+- frames with labels (laid out so that none covers another in the initial view, moved ones with a
+  leader line to their anchor): ``TCS``, ``RCS`` and ``CCS`` (per robot capture), ``P0``..``Pn``
   (``PCS_i``, at each board's origin: top-left outer corner), ``ACS_i`` (auxiliary camera of
   chain image i);
 - camera frustums (OpenCV convention, as viser's) with a downscaled thumbnail of their image;
@@ -12,6 +13,7 @@
 - the nest centres from the plate (certificate/stereo, green) and from the tracker (red), the
   tracker's shown at ``plate + magnify * residual``, joined by a line;
 - the robot reflector per capture;
+- when the TCS origin lies far from the set-up, an arrow pointing to it (``/tcs_direction``);
 - for the evaluation: the reference point and each shot's line of sight (from the camera centre
   to 1.2 x the reference point's depth).
 
@@ -40,7 +42,8 @@ from .pipeline import align_heading, evaluation_shots
 MM = 1e-3  # viser scene unit: metre
 THUMB_PX = 320
 
-__all__ = ["build_scene", "scene_html", "scene_view", "scene_points", "session_frames", "thumbnail", "MM"]
+__all__ = ["build_scene", "scene_html", "scene_view", "scene_points", "session_frames", "thumbnail", "label_box_px",
+           "MM"]
 
 
 def _wxyz(R: np.ndarray) -> np.ndarray:
@@ -114,40 +117,91 @@ def _scene_api(target):
     return target.scene if hasattr(target, "scene") and hasattr(target.scene, "add_frame") else target
 
 
-class _Declutter:
-    """A scene API whose labels keep a minimum distance: a label closer than ``min_sep_m`` to
-    one already placed is left out (its node is still drawn), so that e.g. the RCS / CCS /
-    reflector labels of captures 100 mm apart, or a nest beside the plate's origin, do not print
-    over each other. Labels are placed in the order they are added (the most important first);
-    every other call goes to the wrapped scene API."""
+LABEL_VIEW_PX = (1280, 800)  # window the labels are laid out for (the height sets the scale)
+LABEL_CHAR_PX, LABEL_HEIGHT_PX = 7.6, 22.0  # viser's labels: 12 CSS px font, 0.2 em padding
+LABEL_RADII_PX = (0.0, 30.0, 48.0, 70.0, 96.0, 130.0)
 
-    def __init__(self, scene, min_sep_m: float):
+
+def label_box_px(text: str) -> tuple[float, float]:
+    """Width and height (CSS px) a viser label of ``text`` takes, with a little margin."""
+    return LABEL_CHAR_PX * len(text) + 12.0, LABEL_HEIGHT_PX
+
+
+class _LabelLayout:
+    """A scene API whose labels are placed so that none covers another in the initial view.
+
+    Labels are collected as they are added (the most important first); :meth:`place` then
+    projects their anchors with the view's camera (:func:`scene_view`, a window
+    :data:`LABEL_VIEW_PX`), puts each label centred on its anchor or, when that box would cover an
+    earlier one, on the nearest free spot around it (:data:`LABEL_RADII_PX`, 16 directions) with a
+    leader line from the anchor, and leaves out a label that finds no free spot (its node is still
+    drawn). Every other call goes to the wrapped scene API.
+    """
+
+    def __init__(self, scene, view: dict, draw_labels: bool = True):
         self._scene = scene
-        self.min_sep_m = float(min_sep_m)
+        self.view = view
+        self.draw_labels = draw_labels
+        self.wanted: list[tuple[str, str, np.ndarray]] = []
         self.placed: list[tuple[str, np.ndarray]] = []
+        self.boxes: dict[str, list[float]] = {}
         self.skipped: list[str] = []
 
     def add_label(self, name: str, text: str, position=(0.0, 0.0, 0.0), **kw):
-        p = np.asarray(position, float)
-        if any(np.linalg.norm(p - q) < self.min_sep_m for _, q in self.placed):
-            self.skipped.append(text)
-            return None
-        self.placed.append((text, p))
-        return self._scene.add_label(name, text, position=position, **kw)
+        self.wanted.append((name, text, np.asarray(position, float)))
 
     def __getattr__(self, name):
         return getattr(self._scene, name)
 
+    def _basis(self):
+        pos = np.asarray(self.view["position"], float)
+        f = np.asarray(self.view["look_at"], float) - pos
+        f /= np.linalg.norm(f)
+        r = np.cross(f, self.view["up"])
+        r /= np.linalg.norm(r)
+        return pos, r, np.cross(r, f), f, LABEL_VIEW_PX[1] / 2 / math.tan(math.radians(self.view["fov_deg"]) / 2)
 
-def label_separation_m(fr: dict) -> float:
-    """Minimum distance of two labels [m]: 8 % of the set-up's span (plates and robot cameras),
-    at least 5 cm."""
-    pts = [H[:3, 3] for H in fr["plates"].values()] + [c["H_tcs_ccs"][:3, 3] for c in fr["captures"]]
-    if len(pts) < 2:
-        return 0.05
-    P = np.asarray(pts, float) * MM
-    span = float(np.max(np.linalg.norm(P[:, None] - P[None], axis=2)))
-    return max(0.05, 0.08 * span)
+    def place(self) -> None:
+        pos, r, u, f, s = self._basis()
+        W, H = LABEL_VIEW_PX
+        taken: list[tuple[float, float, float, float]] = []
+        leaders = []
+        for name, text, p in self.wanted:
+            q = p - pos
+            z = float(q @ f)
+            w, h = label_box_px(text)
+            if z <= 1e-6:  # behind the initial view: at its anchor, for when the view is turned
+                self.placed.append((text, p))
+                if self.draw_labels:
+                    self._scene.add_label(name, text, position=p, anchor="center-center")
+                continue
+            x0, y0 = s * float(q @ r) / z, -s * float(q @ u) / z  # px from the view's centre, y down
+            spot = None
+            for rad in LABEL_RADII_PX:
+                for k in range(1 if rad == 0 else 16):
+                    a = 2 * math.pi * k / 16 - math.pi / 2
+                    x, y = x0 + rad * math.cos(a), y0 + rad * math.sin(a)
+                    box = (x - w / 2, y - h / 2, x + w / 2, y + h / 2)
+                    if not any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3] for b in taken):
+                        spot = (x, y, box, rad)
+                        break
+                if spot:
+                    break
+            if spot is None:
+                self.skipped.append(text)
+                continue
+            x, y, box, rad = spot
+            taken.append(box)
+            at = pos + z * f + r * (x * z / s) - u * (y * z / s)
+            self.placed.append((text, at))
+            self.boxes[text] = [box[0] + W / 2, box[1] + H / 2, box[2] + W / 2, box[3] + H / 2]
+            if self.draw_labels:
+                self._scene.add_label(name, text, position=at, anchor="center-center")
+            if rad > 0:
+                leaders.append([p, at])
+        if leaders:
+            self._scene.add_line_segments("/labels/leaders", np.array(leaders), colors=(90, 90, 90), thickness=1.0,
+                                          thickness_units="screen")
 
 
 def _image(images: ImageSource | None, name: str | None):
@@ -174,11 +228,12 @@ def _frustum(scene, name: str, cam, H_mm: np.ndarray, image, scale_m: float, col
     fov = 2.0 * math.atan(cam.height / 2.0 / cam.K[1, 1])
     kw = {"image": image} if image is not None else {}
     scene.add_camera_frustum(name, fov=fov, aspect=cam.width / cam.height, scale=scale_m, color=color,
-                             wxyz=_wxyz(H_mm[:3, :3]), position=H_mm[:3, 3] * MM, **kw)
+                             thickness=1.5, thickness_units="screen", wxyz=_wxyz(H_mm[:3, :3]),
+                             position=H_mm[:3, 3] * MM, **kw)
 
 
 def build_scene(server_or_scene_api, bundle: Bundle, result: Mapping[str, Any], images: ImageSource | None,
-                magnify: float = 1.0, thumb_px: int = THUMB_PX) -> dict:
+                magnify: float = 1.0, thumb_px: int = THUMB_PX, hide: frozenset = frozenset()) -> dict:
     """Populate a viser scene with a computed session (see the module docstring).
 
     Parameters
@@ -189,6 +244,8 @@ def build_scene(server_or_scene_api, bundle: Bundle, result: Mapping[str, Any], 
     images : image source for the frustum thumbnails (None: frustums without images).
     magnify : factor applied to the nest registration residuals when drawing the tracker nests.
     thumb_px : longest side of the thumbnails.
+    hide : parts left out: ``"labels"`` (their leader lines stay), ``"plates"`` (the boards and
+        their outlines); for pictures that show what these parts cover.
 
     Returns
     -------
@@ -197,14 +254,17 @@ def build_scene(server_or_scene_api, bundle: Bundle, result: Mapping[str, Any], 
         the node names, for callers and tests.
     """
     fr = session_frames(bundle, result)
-    scene = _Declutter(_scene_api(server_or_scene_api), label_separation_m(fr))
+    view = scene_view(bundle, result)
+    scene = _LabelLayout(_scene_api(server_or_scene_api), view, draw_labels="labels" not in hide)
     scene.reset()
     co = result["calibration_object"]
     names = {"frames": [], "frustums": [], "plates": [], "rays": []}
-    extent = max((np.linalg.norm(H[:3, 3]) for H in fr["plates"].values()), default=1000.0)
-    axes = float(np.clip(extent * MM * 0.03, 0.05, 0.3))
+    frame_pts = scene_points(bundle, result)["frame"] * MM
+    span = float(np.max(np.linalg.norm(frame_pts[:, None] - frame_pts[None], axis=2))) if len(frame_pts) > 1 else 1.0
+    axes = float(np.clip(span * 0.05, 0.03, 0.3))
     _frame(scene, "/tcs", np.eye(4), "TCS", axes * 1.5)
     names["frames"].append("/tcs")
+    tcs_arrow = _tcs_arrow(scene, frame_pts, span, axes)
 
     # plates
     for p, H in fr["plates"].items():
@@ -212,11 +272,12 @@ def build_scene(server_or_scene_api, bundle: Bundle, result: Mapping[str, Any], 
         sx, sy = spec.size_mm
         quad = np.array([[0, 0, 0], [sx, 0, 0], [sx, sy, 0], [0, sy, 0]], float) * MM
         scene.add_frame(f"/plates/{p}", show_axes=False, wxyz=_wxyz(H[:3, :3]), position=H[:3, 3] * MM)
-        scene.add_mesh_simple(f"/plates/{p}/board", quad, np.array([[0, 1, 2], [0, 2, 3]]),
-                              color=(235, 235, 225) if p != co["reference_plate"] else (250, 230, 200),
-                              side="double", opacity=0.85)
-        scene.add_line_segments(f"/plates/{p}/outline", np.stack([quad, np.roll(quad, -1, axis=0)], axis=1),
-                                colors=(40, 40, 40), thickness=2.0, thickness_units="screen")
+        if "plates" not in hide:
+            scene.add_mesh_simple(f"/plates/{p}/board", quad, np.array([[0, 1, 2], [0, 2, 3]]),
+                                  color=(235, 235, 225) if p != co["reference_plate"] else (250, 230, 200),
+                                  side="double", opacity=0.85)
+            scene.add_line_segments(f"/plates/{p}/outline", np.stack([quad, np.roll(quad, -1, axis=0)], axis=1),
+                                    colors=(40, 40, 40), thickness=2.0, thickness_units="screen")
         _frame(scene, f"/plates/{p}/frame", H, f"PCS {p}", axes * 0.6, parent_H_mm=H)
         names["plates"].append(f"/plates/{p}")
         names["frames"].append(f"/plates/{p}/frame")
@@ -228,7 +289,7 @@ def build_scene(server_or_scene_api, bundle: Bundle, result: Mapping[str, Any], 
         cam = bundle.cameras[l["camera"]].model_obj()
         _frame(scene, f"/chain/{i}/acs", H, f"ACS_{i + 1}", axes * 0.5)
         _frustum(scene, f"/chain/{i}/frustum", cam, H, _image(images, l["image"]) if thumb_px else None,
-                 axes * 1.2, (30, 90, 200))
+                 axes * 0.9, (30, 90, 200))
         names["frames"].append(f"/chain/{i}/acs")
         names["frustums"].append(f"/chain/{i}/frustum")
 
@@ -239,8 +300,8 @@ def build_scene(server_or_scene_api, bundle: Bundle, result: Mapping[str, Any], 
         _frame(scene, f"/captures/{k}/rcs", cd["H_tcs_rcs"], f"RCS{suffix}", axes)
         _frame(scene, f"/captures/{k}/ccs", cd["H_tcs_ccs"], f"CCS{suffix}", axes * 0.6)
         _frustum(scene, f"/captures/{k}/frustum", cam, cd["H_tcs_ccs"], _image(images, c["image"]),
-                 axes * 1.5, (200, 60, 30))
-        scene.add_icosphere(f"/captures/{k}/reflector", radius=0.019, color=(230, 180, 20),
+                 axes * 0.9, (200, 60, 30))
+        scene.add_icosphere(f"/captures/{k}/reflector", radius=min(0.019, axes * 0.2), color=(230, 180, 20),
                             position=cd["reflector_tcs"] * MM)
         scene.add_label(f"/labels/captures/{k}/reflector", f"reflector{suffix}", position=cd["reflector_tcs"] * MM)
         names["frames"] += [f"/captures/{k}/rcs", f"/captures/{k}/ccs"]
@@ -279,27 +340,46 @@ def build_scene(server_or_scene_api, bundle: Bundle, result: Mapping[str, Any], 
         scene.add_line_segments("/evaluation/rays", np.array(rays), colors=(150, 30, 200), thickness=1.0,
                                 thickness_units="screen")
         names["rays"].append("/evaluation/rays")
+    scene.place()
     return {"frames": len(names["frames"]), "frustums": len(names["frustums"]), "plates": len(names["plates"]),
             "nests": len(segs), "rays": len(fr["shots"]) if ev else 0, "names": names,
             "labels": {text: p.tolist() for text, p in scene.placed}, "labels_skipped": scene.skipped,
-            "label_sep_m": scene.min_sep_m}
+            "label_boxes_px": scene.boxes, "tcs_arrow": tcs_arrow, "view": view}
 
 
-VIEW_DIRECTION = np.array([-1.4, -1.9, 1.5])  # from the set-up's centre towards the camera (as the service's viewer)
+def _tcs_arrow(scene, frame_pts: np.ndarray, span: float, axes: float) -> bool:
+    """When the TCS origin lies far from the set-up (more than its span from the centre), an
+    arrow at the set-up's edge points towards it, labelled with the distance."""
+    centre = (frame_pts.min(axis=0) + frame_pts.max(axis=0)) / 2
+    d = float(np.linalg.norm(centre))
+    if d <= max(span, 1e-9):
+        return False
+    u = -centre / d
+    start = centre + u * 0.3 * span
+    length = 0.2 * span
+    scene.add_arrows("/tcs_direction", np.array([[start, start + u * length]]), colors=(60, 60, 60),
+                     shaft_radius=axes * 0.06, head_radius=axes * 0.16, head_length=axes * 0.4)
+    scene.add_label("/labels/tcs_direction", f"TCS origin {d:.1f} m", position=start + u * length)
+    return True
+
+
 VIEW_FOV_DEG = 50.0
-VIEW_MIN_ASPECT = 1.0  # the framing fits square and landscape windows (width >= height)
+VIEW_MIN_ASPECT = 1.25  # the framing fits windows at least 5:4 (tablets in landscape, 16:10 and 16:9 screens)
 
 
 def scene_points(bundle: Bundle, result: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """What the 3D view draws, as points in TCS (mm): ``setup`` (plate corners, chain cameras,
-    robot frames and reflector, reference point) and ``all`` (those plus the TCS origin, the
-    nests and the evaluation cameras), each (N, 3)."""
+    """What the 3D view draws, as points in TCS (mm): ``plate_corners``, ``frame`` (those, chain cameras,
+    robot cameras: what the initial view is framed on), ``setup`` (those plus the robot frames and
+    reflector, the reference point) and ``all`` (those plus the TCS origin, the nests and the
+    evaluation cameras), each (N, 3)."""
     fr = session_frames(bundle, result)
     setup = []
     for p, H in fr["plates"].items():
         w, h = bundle.plates[p].size_mm
         setup += list(transform_points(H, np.array([[0, 0, 0], [w, 0, 0], [0, h, 0], [w, h, 0]], float)))
+    plate_corners = list(setup)
     setup += [H[:3, 3] for H in fr["acs"] if H is not None]
+    frame = setup + [c["H_tcs_ccs"][:3, 3] for c in fr["captures"]]
     for c in fr["captures"]:
         setup += [c["H_tcs_rcs"][:3, 3], c["H_tcs_ccs"][:3, 3], c["reflector_tcs"]]
     if bundle.evaluation is not None and result.get("evaluation"):
@@ -307,7 +387,9 @@ def scene_points(bundle: Bundle, result: Mapping[str, Any]) -> dict[str, np.ndar
     extra = [np.zeros(3)] + [s["H_tcs_ccs"][:3, 3] for s in fr["shots"]]
     extra += [np.asarray(v, float) for v in bundle.tracker.nests.values()]
     setup = np.array(setup, float).reshape(-1, 3)
-    return {"setup": setup, "all": np.vstack([setup, np.array(extra, float).reshape(-1, 3)])}
+    return {"plate_corners": np.array(plate_corners, float).reshape(-1, 3),
+            "frame": np.array(frame, float).reshape(-1, 3), "setup": setup,
+            "all": np.vstack([setup, np.array(extra, float).reshape(-1, 3)])}
 
 
 def _view_basis(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -318,48 +400,83 @@ def _view_basis(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return r, np.cross(r, f), f
 
 
-def scene_view(bundle: Bundle, result: Mapping[str, Any], fov_deg: float = VIEW_FOV_DEG,
-               min_aspect: float = VIEW_MIN_ASPECT, margin: float = 0.1) -> dict:
-    """Initial camera of the 3D view, framed on the set-up (metres, TCS, z up).
-
-    The camera looks at the centre of the set-up's bounding box (plates, chain cameras, robot,
-    reference point) from the service viewer's direction (:data:`VIEW_DIRECTION`), as close as
-    it can while every drawn point (:func:`scene_points` ``all``: also the TCS origin, the nests
-    and the evaluation cameras) stays inside the vertical field of view ``fov_deg`` and the
-    horizontal one of a window of aspect ``min_aspect`` (width / height), ``margin`` (fraction of
-    the half-width) kept free at the borders.
-
-    Returns
-    -------
-    dict
-        ``look_at`` (3,), ``position`` (3,), ``up`` (3,), ``fov_deg``, ``distance`` (m).
-    """
-    pts = scene_points(bundle, result)
-    setup = pts["setup"] * MM
-    centre = (setup.min(axis=0) + setup.max(axis=0)) / 2.0
-    q = pts["all"] * MM - centre
-    r, u, f = _view_basis(VIEW_DIRECTION)
+def _framing(q: np.ndarray, direction: np.ndarray, fov_deg: float, min_aspect: float, margin: float):
+    """Basis (r, u, f) of a camera looking along ``-direction`` and the distance from the centre at
+    which every point ``q`` (relative to the centre, m) is inside the view."""
+    r, u, f = _view_basis(direction)
     tv = math.tan(math.radians(fov_deg) / 2.0) * (1.0 - margin)
     th = math.tan(math.radians(fov_deg) / 2.0) * min(1.0, min_aspect) * (1.0 - margin)
     # a point q (relative to the centre) is at depth dist + q.f; inside when |q.r| <= th * depth, |q.u| <= tv * depth
     need = np.maximum(np.abs(q @ r) / th, np.abs(q @ u) / tv) - q @ f
-    dist = max(float(need.max()), float(np.abs(q @ f).max()) + 0.2, 0.5)
+    return r, u, f, max(float(need.max()), float(np.abs(q @ f).max()) + 0.2, 0.5)
+
+
+def _view_directions() -> list[np.ndarray]:
+    """Candidate directions from the set-up towards the viewer: every 10 deg of azimuth at 5 to
+    85 deg of elevation in steps of 10 (z up)."""
+    out = []
+    for el in range(5, 90, 10):
+        for az in range(0, 360, 10):
+            a, e = math.radians(az), math.radians(el)
+            out.append(np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)]))
+    return out
+
+
+def scene_view(bundle: Bundle, result: Mapping[str, Any], fov_deg: float = VIEW_FOV_DEG,
+               min_aspect: float = VIEW_MIN_ASPECT, margin: float = 0.04) -> dict:
+    """Initial camera of the 3D view, framed on the plates and the cameras (metres, TCS, z up).
+
+    The camera looks at the centre of the bounding box of the plates, the chain cameras and the
+    robot cameras (:func:`scene_points` ``frame``), as close as it can while those stay inside the
+    vertical field of view ``fov_deg`` and the horizontal one of a window of aspect ``min_aspect``
+    (width / height), ``margin`` (fraction of the half-width) kept free at the borders. Of the
+    directions of :func:`_view_directions` it takes the one where the plates' bounding box covers
+    most of a 16:10 window, weighted by how squarely the plates face the viewer (a plate seen
+    edge-on is a line). A far-away TCS origin is not framed (the scene points to it with an arrow),
+    nor are the robot bases, the reference point or the rays.
+
+    Returns
+    -------
+    dict
+        ``look_at`` (3,), ``position`` (3,), ``up`` (3,), ``fov_deg``, ``distance`` (m), and
+        ``plates_fraction``: the share of a 16:10 window the plates' bounding box covers.
+    """
+    sp = scene_points(bundle, result)
+    pts = sp["frame"] * MM
+    corners = sp["plate_corners"] * MM
+    normals = np.array([H[:3, 2] for H in session_frames(bundle, result)["plates"].values()], float)
+    centre = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
+    W, H = 1.6, 1.0  # the window, in units of its height
+    s = H / 2 / math.tan(math.radians(fov_deg) / 2.0)
+    best = None
+    for d in _view_directions():
+        r, u, f, dist = _framing(pts - centre, d, fov_deg, min_aspect, margin)
+        q = corners - (centre - dist * f)
+        z = np.maximum(q @ f, 1e-9)
+        x, y = np.clip(s * (q @ r) / z, -W / 2, W / 2), np.clip(s * (q @ u) / z, -H / 2, H / 2)
+        area = float(np.ptp(x) * np.ptp(y)) / (W * H)
+        facing = float(np.mean(np.abs(normals @ f))) if len(normals) else 1.0
+        score = area * (0.8 + 0.2 * facing)
+        if best is None or score > best[0] + 1e-12:
+            best = (score, f, dist, area)
+    _, f, dist, area = best
     return {"look_at": centre, "position": centre - dist * f, "up": np.array([0.0, 0.0, 1.0]),
-            "fov_deg": float(fov_deg), "distance": dist}
+            "fov_deg": float(fov_deg), "distance": dist, "plates_fraction": area}
 
 
 def scene_html(bundle: Bundle, result: Mapping[str, Any], images: ImageSource | None, magnify: float = 1.0,
-               dark_mode: bool = False) -> str:
+               dark_mode: bool = False, hide: frozenset = frozenset()) -> str:
     """Self-contained HTML page of the session's 3D view (viser's ``scene.as_html``), z up, its
-    initial camera framed on the set-up (:func:`scene_view`).
+    initial camera framed on the plates and cameras (:func:`scene_view`), labels laid out for it.
 
-    A temporary viser server on a free loopback port is started, filled and stopped.
+    A temporary viser server on a free loopback port is started, filled and stopped. ``hide``: as
+    :func:`build_scene`'s.
     """
     import viser
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
-        build_scene(server, bundle, result, images, magnify)
+        build_scene(server, bundle, result, images, magnify, hide=frozenset(hide))
         server.scene.set_up_direction("+z")
         view = scene_view(bundle, result)
         cam = server.initial_camera

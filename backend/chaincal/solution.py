@@ -182,6 +182,7 @@ def finish_result(result: dict, bundle: Bundle, settings, heading, poses: list, 
     checks.append(ck.registration_check(reg.reg.norms, reg.names, settings.registration_tolerance_mm))
     checks += ck.pose_checks(poses, settings.link_rms_warn_px, cs.small_plate_corners, settings.pose_limits.ippe_ratio)
     checks += list(extra_checks)
+    checks += ck.weak_link_checks(poses, {p: spec.n_corners for p, spec in bundle.plates.items()}, cs)
     checks += ck.tracker_range_checks(ck.tracker_readings(bundle), cs.tracker_range_mm)
     readings = [c.robot_pose for c in bundle.captures]
     checks += ck.lever_arm_checks(result["captures"], reg.H_p0_tcs, bundle.robot.reflector_rcs, readings,

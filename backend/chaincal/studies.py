@@ -172,7 +172,7 @@ def compute_study(groups: Sequence[StudyGroup], evaluation_sets: Mapping[str, Bu
             acc = accuracy(list(zip(names, Hs)), ev)
             for p in acc["pairs"]:
                 dx, dy = p["delta_px"]
-                offsets.append({"calibration": p["calibration"], "shot": p["shot"], "dx_px": -dx, "dy_px": -dy,
+                offsets.append({"calibration": p["calibration"], "shot": p["shot"], "dx_px": dx, "dy_px": dy,
                                 "e_perp_mm": p["e_perp_mm"], "e_px": p["e_px"]})
             H_mean = Hs[0] if len(Hs) == 1 else mean_pose(Hs)
             circles = offset_circles(H_mean, ev, radii_mm)
@@ -242,9 +242,10 @@ def _median_depth_shot(circles: list[dict]) -> dict | None:
 
 
 def plot_accuracy(study: Mapping[str, Any], width_in: float = 6.0):
-    """Offset scatter: measured image point minus reprojected ground truth [px], per group,
-    with the projected 1 cm and 4 cm circles of the shot at the median depth (grey dashed, once per
-    evaluation set)."""
+    """Offset scatter: reprojected ground truth minus measured image point [px] (the sign of
+    ``delta_px`` and the metrics CSV), per group, with the projected 1 cm and 4 cm circles of the
+    shot at the median depth (grey dashed, once per evaluation set). When the points fill less than
+    a quarter of the axes (the circles set the scale), an inset shows them zoomed."""
     fig = _figure(width_in, width_in * 0.8)
     ax = fig.add_subplot(1, 1, 1)
     lim = 5.0
@@ -278,9 +279,33 @@ def plot_accuracy(study: Mapping[str, Any], width_in: float = 6.0):
     ax.grid(True, lw=0.3, alpha=0.5)
     if any(g["offset_scatter"] for g in study["groups"]):
         ax.legend(fontsize=7, loc="upper right")
-    ax.set_title("Accuracy: measured image point - reprojected ground truth\n"
+        _offset_inset(ax, study, lim)
+    ax.set_title("Accuracy: reprojected ground truth - measured image point (dx, dy)\n"
                  "dashed: points 1 cm / 4 cm from the reference point (shot at median depth)", fontsize=8)
     return fig
+
+
+def _offset_inset(ax, study: Mapping[str, Any], lim: float) -> None:
+    """Zoomed inset (lower left) of the offset points when they fill less than a quarter of ``lim``."""
+    pts = [p for g in study["groups"] for p in g["offset_scatter"]]
+    ext = max(max(abs(p["dx_px"]), abs(p["dy_px"])) for p in pts)
+    if ext <= 0 or ext > lim / 4:
+        return
+    ins = ax.inset_axes([0.03, 0.03, 0.36, 0.36])
+    for gi, g in enumerate(study["groups"]):
+        if g["offset_scatter"]:
+            ins.scatter([p["dx_px"] for p in g["offset_scatter"]], [p["dy_px"] for p in g["offset_scatter"]],
+                        marker=MARKERS[gi % len(MARKERS)], facecolors="none", edgecolors=COLORS[gi % len(COLORS)],
+                        s=10, lw=0.6)
+    e = ext * 1.25
+    ins.set_xlim(-e, e)
+    ins.set_ylim(e, -e)
+    ins.set_aspect("equal")
+    ins.axhline(0, color="0.7", lw=0.5)
+    ins.axvline(0, color="0.7", lw=0.5)
+    ins.tick_params(labelsize=5)
+    ins.set_title(f"zoom: +-{e:.2g} px", fontsize=6)
+    ax.indicate_inset_zoom(ins, edgecolor="0.4")
 
 
 def figure_bytes(fig, fmt: str = "png", dpi: int = 150) -> bytes:

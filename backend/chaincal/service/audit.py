@@ -216,3 +216,32 @@ def session_trail(dbm: Database, session_id: int) -> list[dict]:
         e["what"] = audit_words.what(e)
         e["who"] = audit_words.who(e)
     return out
+
+
+def sign_off_people(dbm: Database, session_id: int, job_id: int | None) -> dict:
+    """Who ran a result's calibration and who signed its session off, from the audit trail.
+
+    Returns
+    -------
+    dict
+        ``operator``: who made the accepted ``POST /api/sessions/{id}/run`` that queued ``job_id``
+        (the latest accepted run of the session when no answer names the job); ``reviewer``: who
+        made the latest accepted ``POST /api/sessions/{id}/finalise``. None for what the trail
+        does not record (sessions computed before the trail, or by ``chaincal demo``).
+    """
+    runs, fins = [], []
+    with dbm.read() as db:
+        for e in db.scalars(select(m.AuditEvent).where(m.AuditEvent.session_id == session_id,
+                                                       m.AuditEvent.method == "POST")
+                            .order_by(m.AuditEvent.id)):
+            if not (e.status is None or 200 <= e.status < 300):
+                continue
+            row = {"actor": e.actor, "via": e.via, "detail": e.detail or {}}
+            if e.action.endswith("/run"):
+                runs.append(row)
+            elif e.action.endswith("/finalise"):
+                fins.append(row)
+    mine = [r for r in runs if (r["detail"].get("answer") or {}).get("job_id") == job_id and job_id is not None]
+    op = (mine or runs or [None])[0 if mine else -1]
+    return {"operator": audit_words.who(op) if op else None,
+            "reviewer": audit_words.who(fins[-1]) if fins else None}

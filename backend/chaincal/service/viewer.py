@@ -234,22 +234,21 @@ class ViewerPool:
 
     @staticmethod
     def _frame_camera(entry: ViewerEntry, ctx) -> None:
-        """Point the initial camera of new clients at the set-up (plates and robot captures)."""
-        import numpy as np
+        """Point the initial camera of new clients at the plates and cameras, as the exported
+        page (:func:`chaincal.scene3d.scene_view`; the labels are laid out for that view)."""
+        import math
 
-        from ..scene3d import MM, session_frames
+        from ..scene3d import scene_view
 
         try:
-            fr = session_frames(ctx.bundle, ctx.document)
-            pts = [H[:3, 3] for H in fr["plates"].values()] + [c["H_tcs_ccs"][:3, 3] for c in fr["captures"]]
-            pts = np.array(pts, float) * MM
+            view = scene_view(ctx.bundle, ctx.document)
         except Exception:  # pragma: no cover - a default view is fine
             return
-        centre = pts.mean(axis=0)
-        radius = max(float(np.linalg.norm(pts - centre, axis=1).max()), 0.3)
         cam = entry.server.initial_camera
-        cam.look_at = tuple(centre)
-        cam.position = tuple(centre + radius * np.array([-1.4, -1.9, 1.5]))
+        cam.fov = math.radians(view["fov_deg"])
+        cam.up = tuple(view["up"])
+        cam.look_at = tuple(view["look_at"])
+        cam.position = tuple(view["position"])
 
     def _make_room(self) -> None:
         """Close the least recently used idle server if the pool is full (pool lock held)."""

@@ -1,6 +1,6 @@
 /** Study plots as interactive SVG: the deviation scatter (x, y, z of the H_ccs_rcs translations
- * about the group mean, CCS, three panels) and the offset scatter (measured image point minus the
- * reprojected ground truth, with the projected 1 cm and 4 cm circles). Tapping a point (the
+ * about the group mean, CCS, three panels) and the offset scatter (reprojected ground truth minus the
+ * measured image point, the sign of the metrics CSV, with the projected 1 cm and 4 cm circles). Tapping a point (the
  * nearest within reach of the finger) selects it; the page names its calibration and shot. */
 import type { MouseEvent } from 'react';
 import type { Circle, StudyGroupDoc } from './api';
@@ -134,7 +134,7 @@ export function StudyOffsetScatter(props: { groups: StudyGroupDoc[]; selected: P
   const W = S + m / 2;
   return (
     <div className="offset-grid">
-      <svg viewBox={`0 0 ${W} ${W}`} role="img" aria-label="Offset scatter: measured image point minus reprojected ground truth [px]" data-testid={props.testid}
+      <svg viewBox={`0 0 ${W} ${W}`} role="img" aria-label="Offset scatter: reprojected ground truth minus measured image point [px]" data-testid={props.testid}
         onClick={(e) => {
           const p = pickNearest(e, pts, toSvg, W);
           if (!p) return;

@@ -70,9 +70,11 @@ def _evaluation(ctx: ResultContext) -> dict:
 
 def _report(ctx: ResultContext, q: dict):
     from ...report import calibration_report
+    from ..audit import sign_off_people
 
-    pdf = calibration_report(ctx.document, ctx.bundle, extra={"session id": ctx.session_id,
-                                                              "result id": ctx.result_id},
+    sign_off = {"session_id": ctx.session_id, "result_id": ctx.result_id,
+                **sign_off_people(q["dbm"], ctx.session_id, ctx.job_id)}
+    pdf = calibration_report(ctx.document, ctx.bundle, sign_off=sign_off,
                              images=ctx.images if ctx.bundle is not None else None,
                              guidance=json.loads(q["guidance"]) if q.get("guidance") else None)
     return pdf, f"{ex._slug(ctx.document.get('name'))}_report.pdf", "application/pdf"
@@ -156,7 +158,7 @@ def _guidance(dbm: Database, ctx: ResultContext, kind: str) -> dict:
     return {"guidance": json.dumps(report_guidance(dbm, ctx.session_id, ctx.result_id))}
 
 
-def _produce(ctx: ResultContext, kind: str, q: dict) -> tuple[bytes, str, str]:
+def _produce(ctx: ResultContext, kind: str, q: dict, dbm: Database) -> tuple[bytes, str, str]:
     head, _, rest = kind.partition("/")
     if head in CAMERA_KINDS and rest:
         e = CAMERA_KINDS[head][1](_camera(ctx, rest), rest)
@@ -167,7 +169,8 @@ def _produce(ctx: ResultContext, kind: str, q: dict) -> tuple[bytes, str, str]:
                        "camera-info/<camera>", field="kind")
     if k.slow:
         fin = str(ctx.document.get("finalisation"))  # a sign-off changes the report
-        return _cached((ctx.result_id, kind, tuple(sorted(q.items())), fin), lambda: k.make(ctx, q))
+        # the store is passed for the report's sign-off (who ran, who signed), not part of the key
+        return _cached((ctx.result_id, kind, tuple(sorted(q.items())), fin), lambda: k.make(ctx, {**q, "dbm": dbm}))
     e = k.make(ctx, q)
     return e.to_bytes(), e.filename, e.media_type
 
@@ -233,7 +236,7 @@ def session_download(session_id: int, kind: str, result_id: int | None = Query(N
                      dbm: Database = Depends(get_dbm)) -> Response:
     ctx = result_context(dbm, session_id=session_id, result_id=result_id)
     q = {**_frames(parent_frame, child_frame), "magnify": magnify, **_guidance(dbm, ctx, kind)}
-    return _attachment(*_produce(ctx, kind, q))
+    return _attachment(*_produce(ctx, kind, q, dbm))
 
 
 @router.get("/results/{result_id}/downloads", response_model=s.DownloadList, responses=ERR,
@@ -249,7 +252,7 @@ def result_download(result_id: int, kind: str, parent_frame: str = PARENT, child
                     magnify: float = Query(1.0, gt=0, le=1e4), dbm: Database = Depends(get_dbm)) -> Response:
     ctx = result_context(dbm, result_id=result_id)
     q = {**_frames(parent_frame, child_frame), "magnify": magnify, **_guidance(dbm, ctx, kind)}
-    return _attachment(*_produce(ctx, kind, q))
+    return _attachment(*_produce(ctx, kind, q, dbm))
 
 
 # ------------------------------------------------------------------------------------------

@@ -31,15 +31,17 @@ class ResultContext:
     bundle : the validated :class:`~chaincal.bundle.Bundle` of the job's snapshot (the current
         session's bundle when the job row is gone), or None when neither can be had.
     images : an :class:`~chaincal.bundle.ImageSource` reading the snapshot's blobs from the store.
+    job_id : the job that computed the result (None for results stored without one).
     """
 
     def __init__(self, result_id: int, session_id: int, document: dict, bundle: Bundle | None,
-                 images):
+                 images, job_id: int | None = None):
         self.result_id = result_id
         self.session_id = session_id
         self.document = document
         self.bundle = bundle
         self.images = images
+        self.job_id = job_id
 
 
 def image_source(dbm: Database, image_map: dict[str, int]):
@@ -140,4 +142,5 @@ def result_context(dbm: Database, *, result_id: int | None = None,
                 bundle, _, image_map = bundle_of(load_session(db, sid))
             except (Conflict, ChaincalError):
                 bundle, image_map = None, {}
-    return ResultContext(result_id, sid, doc, bundle, image_source(dbm, image_map or {}))
+        job_id = row.job_id
+    return ResultContext(result_id, sid, doc, bundle, image_source(dbm, image_map or {}), job_id)
