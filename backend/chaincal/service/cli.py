@@ -114,7 +114,8 @@ def cmd_worker(args) -> int:
 
 
 def cmd_migrate(args) -> int:
-    """Upgrade (or downgrade) the store's schema."""
+    """Upgrade (or downgrade) the store's schema (and fill the summary columns at head)."""
+    from . import store  # noqa: F401 - registers the filling of the summary columns
     from .db import current_revision, display_url, downgrade, migrate
 
     settings = _settings(args)
