@@ -23,7 +23,8 @@ if [ "${CHAINCAL_TEST_POSTGRES:-1}" = 1 ]; then
       .venv/bin/python -m pytest -q -p no:cacheprovider tests/test_service_api.py \
       tests/test_service_jobs.py tests/test_service_fleet.py tests/test_service_migrations.py \
       tests/test_service_backup.py tests/test_service_refusals.py tests/test_service_store.py \
-      tests/test_durability.py tests/test_security.py tests/test_security_hardening.py || rc=1
+      tests/test_durability.py tests/test_security.py tests/test_security_hardening.py \
+      tests/test_security_third.py || rc=1
   else
     echo "test: PostgreSQL did not start (see build/pg/server.log); the PostgreSQL pass FAILED"
     rc=1

@@ -569,3 +569,52 @@ def test_halcon_camera_errors():
     # no distortion: lossless
     imp = imports.read_halcon_camera(DIVISION_DAT.replace("-1500.0", "0.0"))
     assert imp.camera["dist"] == [] and imp.residual_max_px < 1e-9
+
+
+# ------------------------------------------------------------------------------------------
+# Names in the OpenCV YAML files read back equal with OpenCV and with PyYAML; URDF well-formed
+# ------------------------------------------------------------------------------------------
+QUOTED_NAMES = ['"a"b"', "'x'y'", "O'Brien's cell", '"a" #c"', 'back\\slash "and" quote', "- # : [x] {y}",
+                "%YAML", "ünï 板 ✓"]
+
+
+class _OpenCVYaml(yaml.SafeLoader):
+    """PyYAML for an OpenCV FileStorage file: matrices as dicts (OpenCV 4's ``%YAML:1.0`` line,
+    which is no YAML directive, dropped)."""
+
+
+_OpenCVYaml.add_constructor("tag:yaml.org,2002:opencv-matrix", lambda loader, node: loader.construct_mapping(node))
+
+
+def _pyyaml(text: str) -> dict:
+    if text.startswith("%YAML:"):
+        text = text.split("\n", 1)[1]
+    return yaml.load(text, Loader=_OpenCVYaml)
+
+
+@pytest.mark.parametrize("name", QUOTED_NAMES)
+def test_yaml_names_read_back_with_opencv_and_pyyaml(result, name):
+    ex = exports.transforms_opencv_yaml(dict(result, name=name))
+    fs = cv2.FileStorage(ex.content, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+    assert fs.getNode("name").string() == name and fs.getNode("units").string() == "mm"
+    np.testing.assert_allclose(fs.getNode("H_ccs_rcs").mat(), H_CCS_RCS, atol=1e-12)
+    doc = _pyyaml(ex.content)
+    assert doc["name"] == name and doc["units"] == "mm" and doc["convention"] == "p_a = H_a_b @ p_b"
+    np.testing.assert_allclose(np.reshape(doc["H_rcs_ccs"]["data"], (4, 4)), H_RCS_CCS, atol=1e-12)
+    cam = exports.camera_opencv_yaml(CAMERA, name)
+    fs = cv2.FileStorage(cam.content, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+    assert fs.getNode("camera_name").string() == name and fs.getNode("image_width").real() == 2664
+    doc = _pyyaml(cam.content)
+    assert doc["camera_name"] == name and doc["image_height"] == 2304
+    np.testing.assert_allclose(imports.read_opencv_camera_yaml(cam.content).camera["K"], CAMERA["K"])
+
+
+def test_urdf_is_well_formed_with_characters_xml_does_not_allow(result):
+    import xml.parsers.expat
+
+    for ex in (exports.urdf_robot(dict(result, name="cell \ufffe 7 \uffff end")),
+               exports.urdf_joint(dict(result, name="\uffff")), exports.urdf_robot(dict(result, name="ok"))):
+        parser = xml.parsers.expat.ParserCreate()
+        parser.Parse(ex.content.encode("utf-8"), True)  # raises ExpatError when not well-formed
+        assert "\ufffe" not in ex.content and "\uffff" not in ex.content
+    assert "cell   7   end" in exports.urdf_robot(dict(result, name="cell \ufffe 7 \uffff end")).content

@@ -78,7 +78,9 @@ def test_ros2_script_download_runs_no_injected_command(server, evil_session, tmp
 def test_urdf_download_comment_cannot_break_out(server, evil_session, tmp_path):
     sid, res = evil_session
     with server.client() as c:
-        robot = c.get(f"/api/sessions/{sid}/downloads/urdf").text
+        r = c.get(f"/api/sessions/{sid}/downloads/urdf")
+        assert r.headers["cache-control"] == "private, no-cache"  # no shared cache keeps a result
+        robot = r.text
         snippet = c.get(f"/api/sessions/{sid}/downloads/urdf-joint").text
     root = ET.fromstring(robot)
     assert sum(1 for _ in root.iter()) == 7 and [j.get("name") for j in root.iter("joint")] == [

@@ -76,7 +76,8 @@ def test_failing_checks_need_an_override_reason(client, metres_folder):
     assert lever and lever[0]["field"] == "captures[0].robot_pose.reflector_tcs"
     assert "metres" in lever[0]["message"] and lever[0]["value"] > lever[0]["limit"] == 2500
 
-    for body in ({}, {"override_reason": "   "}, {"note": "looks fine"}):
+    for body in ({}, {"override_reason": "   "}, {"note": "looks fine"}, {"override_reason": " \u200b "},
+                 {"override_reason": "\u2060\ufeff\u00a0\t\u200d"}):  # invisible characters only
         r = client.post(f"/api/sessions/{sid}/finalise", json=body)
         assert r.status_code == 409, r.text
         d = r.json()["detail"]

@@ -111,6 +111,43 @@ def test_check_and_backup_work_on_a_read_only_data_directory(tmp_path):
             subprocess.run(["mount", "-o", "remount,rw", str(data)], check=True)
 
 
+@sqlite_only  # the write-ahead log is SQLite's
+def test_check_and_backup_of_a_read_only_copy_read_its_write_ahead_log(tmp_path):
+    """A data folder taken off a PC after a crash: the server was killed, so its last
+    transactions are still in ``chaincal.db-wal``. check and backup must see them (and never say
+    "check ok" of the older store in the main file)."""
+    with tmpfs(tmp_path / "ro", 64) as data:
+        srv = Server(data).start()
+        try:
+            with srv.client() as c:
+                for k in range(3):
+                    assert c.post("/api/images", files={"file": (f"{k}.png", noise_png(10 + k, 800, 600))}).status_code == 201
+        finally:
+            srv.kill()  # SIGKILL: no checkpoint at shutdown
+        wal = data / "chaincal.db-wal"
+        assert wal.stat().st_size > 0
+        subprocess.run(["mount", "-o", "remount,ro", str(data)], check=True)
+        try:
+            out = cli(data, "check")
+            assert out.returncode == 0 and "check ok" in out.stdout and "3 images" in out.stdout, \
+                out.stdout + out.stderr
+            dest = tmp_path / "from-ro-wal.db"
+            out = cli(data, "backup", str(dest))
+            assert out.returncode == 0 and "integrity ok" in out.stdout, out.stdout + out.stderr
+            assert backup_rows(dest, "images") == 3
+            # no room to copy the database and its WAL: a clear refusal, never a partial "ok"
+            small = tmp_path / "small"
+            small.mkdir()
+            with tmpfs(small, 1) as tiny:
+                out = cli(data, "check", env={"TMPDIR": str(tiny)})
+            assert out.returncode == 2 and "write-ahead log" in out.stderr and "Traceback" not in out.stderr, \
+                out.stdout + out.stderr
+            assert "check ok" not in out.stdout
+        finally:
+            subprocess.run(["mount", "-o", "remount,rw", str(data)], check=True)
+        assert not list(data.glob("*.partial"))
+
+
 @pytest.mark.skipif(STORE != "postgres", reason="PostgreSQL store only")
 def test_postgres_backup_without_pg_dump_says_what_to_install(tmp_path):
     data = tmp_path / "data"

@@ -21,6 +21,7 @@ from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_valid
                       model_validator)
 
 from .errors import BundleError, ImageError, UnreadableImage
+from .nesting import MAX_DEPTH, json_depth
 from .targets import PlateSpec
 
 FORMAT = "chaincal-bundle/1"
@@ -298,6 +299,11 @@ def _loc_to_path(loc: tuple) -> str:
 def parse_session(data: dict | str | bytes, file: str = "session.json") -> Bundle:
     """Validate a session document; raise :class:`BundleError` naming the first bad field."""
     if isinstance(data, (str, bytes)):
+        depth = json_depth(data)
+        if depth > MAX_DEPTH:
+            raise BundleError(f"the document nests more than {MAX_DEPTH} levels of arrays and objects "
+                              f"(at least {depth}); a chaincal session nests 6 at most, see docs/bundle.md",
+                              file=file)
         try:
             data = json.loads(data)
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
@@ -407,11 +413,34 @@ def _safe_member(name: str) -> str:
 
 
 class LoadedBundle:
-    def __init__(self, bundle: Bundle, images: ImageSource, session_bytes: bytes, root: str):
+    """A validated session document and its images.
+
+    Parameters
+    ----------
+    extract : optional callable ``(name, write)`` copying an image's bytes into ``write`` in
+        steps (a zip member inflated 1 MB at a time); default: its whole bytes at once.
+    """
+
+    def __init__(self, bundle: Bundle, images: ImageSource, session_bytes: bytes, root: str,
+                 extract=None):
         self.bundle = bundle
         self.images = images
         self.session_bytes = session_bytes
         self.root = root
+        self._extract = extract
+
+    def extract(self, name: str, out) -> int:
+        """Copy the bytes of image ``name`` into the binary file ``out`` without holding them
+        all in memory (zip members are inflated 1 MB at a time); returns the byte count."""
+        start = out.tell()
+        if self._extract is None:
+            out.write(self.images.raw(name))
+        else:
+            try:
+                self._extract(name, out.write)
+            except KeyError:
+                raise ImageError("image is missing from the bundle", file=name) from None
+        return out.tell() - start
 
 
 def load_bundle(path: str | Path) -> LoadedBundle:
@@ -442,15 +471,15 @@ def load_bundle(path: str | Path) -> LoadedBundle:
     raise BundleError("not a bundle folder nor a zip file", file=str(path))
 
 
-def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, limit: int, budget: list[int],
-                 name: str) -> bytes:
-    """Inflate one zip member in 1 MB steps, counting as it goes.
+def _inflate(zf: zipfile.ZipFile, info: zipfile.ZipInfo, limit: int, budget: list[int], name: str,
+             write) -> None:
+    """Inflate one zip member in 1 MB steps into ``write``, counting as it goes.
 
     Refuses a member past ``limit`` bytes or past what is left of the whole zip's ``budget``
     (a one-element list, decreased), whatever its header declares, and a member that does not
     inflate to what its header says (bad CRC-32, truncated stream) with a BundleError.
     """
-    chunks, n = [], 0
+    n = 0
     try:
         with zf.open(info) as f:
             while chunk := f.read(1 << 20):
@@ -460,10 +489,17 @@ def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, limit: int, budget:
                     raise BundleError(f"zip member inflates past its limit of {limit} bytes", file=info.filename)
                 if budget[0] < 0:
                     raise BundleError("zip inflates past its limit", file=name)
-                chunks.append(chunk)
+                write(chunk)
     except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError) as e:
         raise BundleError(f"zip member is corrupt ({e}); its data does not match its header, "
                           "zip the bundle again", file=info.filename) from None
+
+
+def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, limit: int, budget: list[int],
+                 name: str) -> bytes:
+    """One zip member's bytes, inflated with the checks of :func:`_inflate`."""
+    chunks: list[bytes] = []
+    _inflate(zf, info, limit, budget, name, chunks.append)
     return b"".join(chunks)
 
 
@@ -508,7 +544,10 @@ def load_bundle_zip(data: bytes, name: str = "bundle.zip", max_bytes: int = 2 * 
         rel = _safe_member(n)
         return _read_member(zf, zf.getinfo(prefix + rel), max_bytes, budget, name)
 
-    return LoadedBundle(bundle, ImageSource(fetch), raw, name)
+    def extract(n: str, write) -> None:
+        _inflate(zf, zf.getinfo(prefix + _safe_member(n)), max_bytes, budget, name, write)
+
+    return LoadedBundle(bundle, ImageSource(fetch), raw, name, extract)
 
 
 def _check_image_names(bundle: Bundle) -> None:

@@ -90,14 +90,18 @@ def _slug(name: str | None, default: str = "calibration") -> str:
 
 
 _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]")
+#: characters XML 1.0 does not allow anywhere (section 2.2), not even escaped: surrogates,
+#: U+FFFE and U+FFFF; an expat-based parser refuses the whole file
+_NOT_XML = re.compile("[\ud800-\udfff\ufffe\uffff]")
 _FRAME = re.compile(r"[A-Za-z_][A-Za-z0-9_/]*")
 
 
 def _one_line(text: Any, limit: int = 200) -> str:
     """User text (a session name) made safe for a comment line: control characters (newline,
-    carriage return, tab, NUL, ...) and the Unicode line separators become spaces; cut at ``limit``."""
+    carriage return, tab, NUL, ...), the Unicode line separators and the characters XML does not
+    allow (U+FFFE, U+FFFF, surrogates) become spaces; cut at ``limit``."""
     s = unicodedata.normalize("NFC", str(text or ""))
-    s = _CONTROL.sub(" ", s).strip()
+    s = _NOT_XML.sub(" ", _CONTROL.sub(" ", s)).strip()
     return s[:limit] + ("..." if len(s) > limit else "")
 
 
@@ -130,6 +134,33 @@ def _frame_name(value: str, field: str) -> str:
         raise ExportError(f"{field} must be a ROS frame name (letters, digits, '_' and '/', starting with a "
                           f"letter or '_'), got {value!r}", field=field)
     return value
+
+
+class _TextFields:
+    """User text (names) for an OpenCV FileStorage YAML file, written so that OpenCV and YAML
+    parsers (PyYAML) both read back the same text.
+
+    FileStorage writes a string unchanged when it starts and ends with the same quote (``"a"b"``
+    then breaks the file) and escapes an apostrophe as ``\\'``, which is no YAML escape. Each
+    text is written through FileStorage as a placeholder, which :meth:`finish` replaces by a YAML
+    double-quoted scalar escaping only ``\\`` and ``"`` (both parsers read those two escapes
+    alike; control characters were made spaces by :func:`_one_line`).
+    """
+
+    def __init__(self, fs):
+        self.fs = fs
+        self.texts: dict[str, str] = {}
+
+    def write(self, key: str, text: str) -> None:
+        mark = f"chaincalTextField{len(self.texts)}x"
+        self.texts[mark] = '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        self.fs.write(key, mark)
+
+    def finish(self) -> str:
+        out = self.fs.releaseAndGetString()
+        for mark, quoted in self.texts.items():
+            out = out.replace(f": {mark}\n", f": {quoted}\n", 1)
+        return out
 
 
 def solution_info(result: Mapping[str, Any]) -> dict:
@@ -216,7 +247,8 @@ def transforms_opencv_yaml(result: Mapping[str, Any]) -> Export:
     fs.writeComment("rcs = robot (base_link), ccs = robot camera (OpenCV optical frame); lengths in mm")
     for line in _solution_lines(result):
         fs.writeComment(line)
-    fs.write("name", _one_line(result.get("name")))
+    texts = _TextFields(fs)
+    texts.write("name", _one_line(result.get("name")))
     fs.write("units", "mm")
     fs.write("convention", "p_a = H_a_b @ p_b")
     fs.write("solution", info["solution"])
@@ -225,7 +257,7 @@ def transforms_opencv_yaml(result: Mapping[str, Any]) -> Export:
         fs.write("solution_sigma_rotation_deg", np.array([info["solution_sigma"]["rotation_deg"]]))
     fs.write("H_ccs_rcs", H)
     fs.write("H_rcs_ccs", inv_H(H))
-    text = fs.releaseAndGetString()
+    text = texts.finish()
     return Export(text, f"{_slug(result.get('name'))}_transforms.yml", "application/x-yaml")
 
 
@@ -378,12 +410,13 @@ def camera_opencv_yaml(camera: Any, name: str = "camera") -> Export:
     fs = cv2.FileStorage("camera.yml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY
                          | cv2.FILE_STORAGE_FORMAT_YAML)
     fs.writeComment("chaincal camera intrinsics (OpenCV pinhole model, pixel (0,0) = centre of the top-left pixel)")
-    fs.write("camera_name", _one_line(name))
+    texts = _TextFields(fs)
+    texts.write("camera_name", _one_line(name))
     fs.write("image_width", int(w))
     fs.write("image_height", int(h))
     fs.write("camera_matrix", K)
     fs.write("distortion_coefficients", dist.reshape(1, -1) if len(dist) else np.zeros((1, 0)))
-    return Export(fs.releaseAndGetString(), f"{_slug(name, 'camera')}_opencv.yml", "application/x-yaml")
+    return Export(texts.finish(), f"{_slug(name, 'camera')}_opencv.yml", "application/x-yaml")
 
 
 def camera_info_yaml(camera: Any, name: str = "camera") -> Export:

@@ -25,6 +25,7 @@ from scipy.optimize import least_squares
 
 from .errors import ChaincalError
 from .halcon_pose import POSE_TYPES, pose_to_H
+from .nesting import MAX_DEPTH, text_depth
 
 __all__ = [
     "ImportFormatError",
@@ -405,6 +406,7 @@ def read_opencv_camera_yaml(text: str | bytes, file: str = "camera.yml") -> Came
         text = text.decode("utf-8", errors="replace")
     if not text.strip():
         raise ImportFormatError("file is empty", file=file)
+    check_nesting(text, file)
     try:
         fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
     except cv2.error as e:
@@ -457,6 +459,7 @@ def read_camera_info_yaml(text: str | bytes, file: str = "camera_info.yaml") -> 
     """
     import yaml
 
+    check_nesting(text.decode("utf-8", errors="replace") if isinstance(text, bytes) else text, file)
     try:
         docs = list(yaml.safe_load_all(text))
     except yaml.YAMLError as e:
@@ -495,6 +498,21 @@ def read_camera_info_yaml(text: str | bytes, file: str = "camera_info.yaml") -> 
     spec = {"model": "opencv", "width": int(W), "height": int(H), "K": Karr.tolist(), "dist": Darr.tolist(),
             "source": f"ROS camera_info {doc.get('camera_name') or file}"}
     return CameraImport(_validate_spec(spec, file), "ros-camera-info", notes=notes)
+
+
+MAX_CAMERA_FILE_CHARS = 1_000_000
+
+
+def check_nesting(text: str, file: str) -> None:
+    """Refuse a camera file over 1 MB (real ones are a few KB) or nested deeper than
+    :data:`chaincal.nesting.MAX_DEPTH` before a recursive parser sees it."""
+    if len(text) > MAX_CAMERA_FILE_CHARS:
+        raise ImportFormatError(f"the file has {len(text)} characters; a camera file has a few thousand "
+                                f"(at most {MAX_CAMERA_FILE_CHARS} are read)", file=file)
+    depth = text_depth(text)
+    if depth > MAX_DEPTH:
+        raise ImportFormatError(f"the file nests more than {MAX_DEPTH} levels (at least {depth}); a camera "
+                                "file nests 3, export it again from the calibration tool", file=file)
 
 
 def read_camera_file(data: str | bytes, filename: str = "camera") -> CameraImport:

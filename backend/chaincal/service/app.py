@@ -7,6 +7,7 @@ hands unfinished jobs back to the queue.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import json
 import logging
@@ -17,7 +18,7 @@ import math
 from fastapi import Depends, FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 
 from .. import __version__
 from ..errors import ChaincalError
@@ -49,22 +50,31 @@ to get the wizard here.</p>
 
 
 class BodyLimitMiddleware:
-    """Refuse request bodies over ``limit`` bytes with 413 before they are buffered.
+    """Refuse request bodies over ``limit`` bytes with 413 before they are buffered, and bodies
+    that stop coming for ``timeout`` seconds with 408.
 
     A declared ``Content-Length`` over the limit is refused at once (the body is drained so the
     client can read the answer); a streamed body is counted and cut off when it passes the limit.
+    While more of the body is expected, each part must arrive within ``timeout`` seconds
+    (``CHAINCAL_REQUEST_TIMEOUT_SECONDS``): a client that announces a body and sends it slowly or
+    not at all does not hold a connection and a worker for ever.
     """
 
-    def __init__(self, app, limit: int):
+    def __init__(self, app, limit: int, timeout: float = 30.0):
         self.app = app
         self.limit = limit
+        self.timeout = timeout
 
     async def _refuse(self, send) -> None:
-        body = json.dumps({"detail": {
+        await self._answer(send, 413, {
             "message": f"the request body is larger than the limit of {self.limit} bytes "
                        "(CHAINCAL_MAX_UPLOAD_BYTES); send a smaller file",
-            "field": "file", "limit": self.limit}}).encode()
-        await send({"type": "http.response.start", "status": 413,
+            "field": "file", "limit": self.limit})
+
+    @staticmethod
+    async def _answer(send, status: int, detail: dict) -> None:
+        body = json.dumps({"detail": detail}).encode()
+        await send({"type": "http.response.start", "status": status,
                     "headers": [(b"content-type", b"application/json"),
                                 (b"content-length", str(len(body)).encode()),
                                 (b"connection", b"close")]})
@@ -78,12 +88,19 @@ class BodyLimitMiddleware:
         if declared is not None and declared.isdigit() and int(declared) > self.limit:
             await self._drain(receive, more=True)
             return await self._refuse(send)
-        state = {"total": 0, "exceeded": False, "started": False, "more": True}
+        state = {"total": 0, "exceeded": False, "late": False, "started": False, "more": True}
 
         async def limited_receive():
-            if state["exceeded"]:
+            if state["exceeded"] or state["late"]:
                 return {"type": "http.disconnect"}
-            msg = await receive()
+            if state["more"]:
+                try:
+                    msg = await asyncio.wait_for(receive(), self.timeout)
+                except asyncio.TimeoutError:
+                    state["late"] = True
+                    return {"type": "http.disconnect"}
+            else:  # the body is complete: waiting for a disconnect (streamed answers) is fine
+                msg = await receive()
             if msg["type"] == "http.request":
                 state["more"] = bool(msg.get("more_body"))
                 state["total"] += len(msg.get("body", b""))
@@ -93,7 +110,7 @@ class BodyLimitMiddleware:
             return msg
 
         async def guarded_send(msg):
-            if state["exceeded"]:
+            if state["exceeded"] or state["late"]:
                 return
             if msg["type"] == "http.response.start":
                 state["started"] = True
@@ -102,9 +119,13 @@ class BodyLimitMiddleware:
         try:
             await self.app(scope, limited_receive, guarded_send)
         except Exception:
-            if not state["exceeded"]:
+            if not (state["exceeded"] or state["late"]):
                 raise
-        if state["exceeded"] and not state["started"]:
+        if state["late"] and not state["started"]:
+            await self._answer(send, 408, {
+                "message": f"the request body stopped arriving for {self.timeout:g} s "
+                           "(CHAINCAL_REQUEST_TIMEOUT_SECONDS); send it again", "field": "body"})
+        elif state["exceeded"] and not state["started"]:
             await self._drain(receive, more=state["more"])
             await self._refuse(send)
 
@@ -119,15 +140,52 @@ class BodyLimitMiddleware:
             more = bool(msg.get("more_body"))
 
 
-def _json_safe(v):
-    """Validation errors echo the input; NaN and infinity become strings so the answer is JSON."""
+ECHO_CHARS = 2000  # a validation error echoes about this many characters of the input at most
+
+
+def echo_input(v, left: list[int] | None = None):
+    """What a validation error echoes of the input: JSON, and about :data:`ECHO_CHARS`
+    characters at most (a 150 MB body is not copied into the answer). Texts, lists and objects
+    are cut where the budget ``left`` (a one-element list, decreased) runs out, saying how much
+    more there was; NaN and infinity become strings."""
+    left = [ECHO_CHARS] if left is None else left
     if isinstance(v, float) and not math.isfinite(v):
-        return str(v)
+        v = str(v)
+    if v is None or isinstance(v, (bool, int, float)):
+        left[0] -= 8
+        return v
+    if isinstance(v, (str, bytes)):
+        text = v if isinstance(v, str) else v[:4 * ECHO_CHARS].decode("utf-8", "replace")
+        keep = max(0, min(len(text), left[0], 200))
+        left[0] -= keep + 2
+        return text[:keep] + (f"... ({len(v)} in all)" if len(v) > keep else "")
     if isinstance(v, dict):
-        return {k: _json_safe(x) for k, x in v.items()}
+        out: dict = {}
+        for k, x in v.items():
+            if left[0] <= 0:
+                out["..."] = f"{len(v) - len(out)} more fields"
+                break
+            left[0] -= len(str(k)) + 4
+            out[str(k)[:200]] = echo_input(x, left)
+        return out
     if isinstance(v, (list, tuple)):
-        return [_json_safe(x) for x in v]
-    return v
+        items: list = []
+        for x in v:
+            if left[0] <= 0:
+                items.append(f"... {len(v) - len(items)} more items")
+                break
+            items.append(echo_input(x, left))
+        return items
+    return echo_input(str(v), left)
+
+
+def validation_errors(errors) -> list[dict]:
+    """FastAPI's validation errors with the echoed input (``input``, ``ctx``) bounded."""
+    out = []
+    for e in list(errors)[:50]:
+        d = {k: (echo_input(v) if k in ("input", "ctx") else v) for k, v in e.items()}
+        out.append(jsonable_encoder(d))
+    return out
 
 
 def create_app(settings: Settings | None = None, *, workers: int | None = None,
@@ -183,7 +241,21 @@ def create_app(settings: Settings | None = None, *, workers: int | None = None,
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError):
-        return JSONResponse(status_code=422, content={"detail": _json_safe(jsonable_encoder(exc.errors()))})
+        return JSONResponse(status_code=422, content={"detail": validation_errors(exc.errors())})
+
+    from starlette.exceptions import HTTPException as StarletteHTTPException
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException):
+        # Starlette's own refusals (a malformed multipart body: 400) say a string; every answer
+        # of the API is the documented object {"message", "field"}
+        if exc.status_code in (204, 304) or exc.status_code < 200:
+            return Response(status_code=exc.status_code, headers=getattr(exc, "headers", None))
+        detail = exc.detail
+        if not isinstance(detail, dict):
+            detail = {"message": str(detail), "field": "body" if exc.status_code == 400 else None}
+        return JSONResponse(status_code=exc.status_code, content={"detail": detail},
+                            headers=getattr(exc, "headers", None))
 
     def _id_out_of_range(request: Request, limit: int) -> JSONResponse | None:
         # an integer id beyond the store's range cannot exist: answer like an unknown id
@@ -213,10 +285,16 @@ def create_app(settings: Settings | None = None, *, workers: int | None = None,
 
     @app.exception_handler(UnicodeEncodeError)
     async def _unencodable_text(request: Request, exc: UnicodeEncodeError):
-        # a lone surrogate that reached storage or an answer by a way textcheck does not watch
-        return JSONResponse(status_code=422, content={"detail": {
-            "message": "a text holds a character that cannot be stored (a lone UTF-16 surrogate such "
-                       "as \\ud800); send valid Unicode text", "field": "body"}})
+        # a lone surrogate that reached storage or an answer by a way textcheck does not watch,
+        # or a text that a header (Latin-1) cannot carry
+        bad = exc.object[exc.start:exc.end] if isinstance(exc.object, str) else ""
+        if bad and all("\ud800" <= c <= "\udfff" for c in bad):
+            message = ("a text holds a character that cannot be stored (a lone UTF-16 surrogate such "
+                       "as \\ud800); send valid Unicode text")
+        else:
+            message = (f"the text {bad!r} cannot be written as {exc.encoding} (where it was to go, e.g. "
+                       "a header of the answer); use other characters")
+        return JSONResponse(status_code=422, content={"detail": {"message": message, "field": "body"}})
 
     @app.exception_handler(ChaincalError)
     async def _core_error(request: Request, exc: ChaincalError):
@@ -248,7 +326,8 @@ def create_app(settings: Settings | None = None, *, workers: int | None = None,
 
     _mount_front_end(app, static_dir or STATIC_DIR)
     app.add_middleware(AuditMiddleware)
-    app.add_middleware(BodyLimitMiddleware, limit=settings.max_upload_bytes)
+    app.add_middleware(BodyLimitMiddleware, limit=settings.max_upload_bytes,
+                       timeout=settings.request_timeout_seconds)
     app.add_middleware(auth.AuthGate)  # credentials before any body is read
     from . import security
 

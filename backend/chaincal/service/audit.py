@@ -23,6 +23,7 @@ from sqlalchemy import or_, select
 from . import audit_words
 from . import models as m
 from .db import Database
+from .textcheck import parsed_as_json
 
 log = logging.getLogger("chaincal.audit")
 UNSAFE = {"POST", "PUT", "PATCH", "DELETE"}
@@ -66,7 +67,7 @@ class AuditMiddleware:
                 or not scope.get("path", "").startswith("/api/"):
             return await self.app(scope, receive, send)
         headers = dict(scope.get("headers") or [])
-        json_body = b"application/json" in headers.get(b"content-type", b"")
+        json_body = parsed_as_json(headers.get(b"content-type"))
         captured = bytearray()
 
         async def recv():

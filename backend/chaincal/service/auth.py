@@ -176,7 +176,7 @@ def update_user(dbm: Database, *, user_id: int | None = None, name: str | None =
         if h is not None or disabled:
             db.execute(m.WebSession.__table__.delete().where(m.WebSession.user_id == u.id))
         if disabled or (role is not None and role != "admin"):
-            _revoke_tokens_of(db, u.name)  # only admins issue tokens: theirs end with the admin
+            _revoke_tokens_of(db, u)  # only admins issue tokens: theirs end with the admin
         db.flush()
     _users_cache.clear()
     return u
@@ -189,35 +189,63 @@ def delete_user(dbm: Database, *, user_id: int | None = None, name: str | None =
             raise Conflict(f"{u.name} is the last admin and cannot be removed; add another admin first",
                            field="user_id")
         db.execute(m.WebSession.__table__.delete().where(m.WebSession.user_id == u.id))
-        _revoke_tokens_of(db, u.name)
+        _revoke_tokens_of(db, u)
         db.delete(u)
         uname = u.name
     _users_cache.clear()
     return uname
 
 
-def _revoke_tokens_of(db, user_name: str) -> None:
-    """Revoke the live tokens a user issued through the API (``created_by`` is their name):
-    an admin's tokens do not outlive the admin's account or role."""
-    db.execute(update(m.ApiToken).where(m.ApiToken.created_by == user_name, m.ApiToken.revoked_at.is_(None))
-               .values(revoked_at=m.utcnow()))
+def _revoke_tokens_of(db, user: m.User) -> None:
+    """Revoke every live token issued with the user's account: those issued by their logins,
+    and every token issued with one of those, through any chain of tokens (each token records
+    the account at the root of its chain, ``issuer_user_id``, and the token that issued it). An
+    admin's tokens do not outlive the admin's account or role."""
+    _revoke_chain(db, set(db.scalars(select(m.ApiToken.id).where(m.ApiToken.issuer_user_id == user.id))))
 
 
-def issue_token(dbm: Database, name: str, role: str, created_by: str | None) -> tuple[m.ApiToken, str]:
-    """A new API token; the secret is returned once and only its SHA-256 is kept."""
+def _revoke_chain(db, ids: set[int]) -> None:
+    """Revoke the tokens ``ids`` and every token issued with one of them (at any depth)."""
+    frontier = set(ids)
+    while frontier:
+        frontier = set(db.scalars(select(m.ApiToken.id).where(m.ApiToken.issuer_token_id.in_(frontier)))) - ids
+        ids |= frontier
+    if ids:
+        db.execute(update(m.ApiToken).where(m.ApiToken.id.in_(ids), m.ApiToken.revoked_at.is_(None))
+                   .values(revoked_at=m.utcnow()))
+
+
+def issue_token(dbm: Database, name: str, role: str, created_by: str | None, *,
+                issuer: Principal | None = None) -> tuple[m.ApiToken, str]:
+    """A new API token; the secret is returned once and only its SHA-256 is kept.
+
+    Parameters
+    ----------
+    created_by : who issued it, in words (``ada``, ``token:robot 1``, ``cli:ops``).
+    issuer : the principal of the issuing request: the token records the account at the root of
+        the chain (the login's user, or the issuing token's own account) and the issuing token,
+        so that it is revoked with that account. None: issued by the site (CLI), kept.
+    """
     check_name(name)
     check_role(role)
     secret = TOKEN_PREFIX + secrets.token_urlsafe(32)
     with dbm.write() as db:
+        account, parent = None, None
+        if issuer is not None and issuer.token_id is not None:
+            parent = issuer.token_id
+            account = db.scalar(select(m.ApiToken.issuer_user_id).where(m.ApiToken.id == parent))
+        elif issuer is not None:
+            account = issuer.user_id
         t = m.ApiToken(name=name, role=role, token_sha256=sha256_hex(secret), prefix=secret[:10],
-                       created_by=created_by)
+                       created_by=created_by, issuer_user_id=account, issuer_token_id=parent)
         db.add(t)
         db.flush()
     return t, secret
 
 
 def revoke_token(dbm: Database, *, token_id: int | None = None, name: str | None = None) -> list[m.ApiToken]:
-    """Revoke a token by id, or every live token of that name. Takes effect at once."""
+    """Revoke a token by id, or every live token of that name, with every token issued with it
+    (at any depth). Takes effect at once."""
     with dbm.write() as db:
         if token_id is not None:
             rows = [db.get(m.ApiToken, token_id)]
@@ -233,6 +261,7 @@ def revoke_token(dbm: Database, *, token_id: int | None = None, name: str | None
             if t.revoked_at is None:
                 t.revoked_at = now
         db.flush()
+        _revoke_chain(db, {t.id for t in rows})
     return rows
 
 
@@ -240,12 +269,14 @@ def revoke_token(dbm: Database, *, token_id: int | None = None, name: str | None
 # Browser logins
 # ------------------------------------------------------------------------------------------
 class _Throttle:
-    """At most ``limit`` failed logins within ``window`` seconds per key.
+    """At most ``limit`` failed password checks within ``window`` seconds per key.
 
-    :func:`login` counts every failure twice, under the account's name and under the client's
-    address, and refuses while either is over the limit. A successful login clears only its own
-    account's count: logging in to one's own account does not reset the guesses made against
-    another, nor those made from the same address.
+    :func:`login` (and a password change) counts every attempt under the account's name and
+    under the client's address *before* the password is verified (:meth:`reserve`), so parallel
+    guesses cannot all pass the check while the ~30 ms verification runs; a correct password
+    takes its attempt back (:meth:`release`). A successful login clears only its own account's
+    count: logging in to one's own account does not reset the guesses made against another, nor
+    those made from the same address.
     """
 
     def __init__(self, limit: int = 10, window: float = 300.0):
@@ -253,7 +284,9 @@ class _Throttle:
         self._fails: dict[str, list[float]] = {}
         self._lock = threading.Lock()
 
-    def check(self, *keys: str) -> None:
+    def reserve(self, *keys: str, what: str = "failed logins") -> float:
+        """Count one attempt under every key, or raise TooManyAttempts (429) when a key is at
+        its limit already (nothing counted then). Returns the attempt's stamp for :meth:`release`."""
         now = time.monotonic()
         with self._lock:
             for key in keys:
@@ -261,16 +294,22 @@ class _Throttle:
                 self._fails[key] = fails
                 if len(fails) >= self.limit:
                     wait = int(self.window - (now - fails[0])) + 1
-                    what = "for this account" if key.startswith("account:") else "from this address"
-                    raise TooManyAttempts(f"too many failed logins {what}; try again in {wait} s",
+                    where = "for this account" if key.startswith("account:") else "from this address"
+                    raise TooManyAttempts(f"too many {what} {where}; try again in {wait} s",
                                           field="password", retry_after=wait)
-
-    def fail(self, *keys: str) -> None:
-        with self._lock:
             for key in keys:
-                self._fails.setdefault(key, []).append(time.monotonic())
+                self._fails[key].append(now)
             while len(self._fails) > 10000:  # bounded memory
                 self._fails.pop(next(iter(self._fails)))
+        return now
+
+    def release(self, stamp: float, *keys: str) -> None:
+        """Take back an attempt that turned out to be correct."""
+        with self._lock:
+            for key in keys:
+                fails = self._fails.get(key)
+                if fails and stamp in fails:
+                    fails.remove(stamp)
 
     def ok(self, key: str) -> None:
         with self._lock:
@@ -288,7 +327,7 @@ def login(dbm: Database, name: str, password: str, hours: float, client: str) ->
     proxy is listed in ``CHAINCAL_TRUSTED_PROXIES``). Throttled per account and per client.
     """
     keys = (f"account:{name[:200]}", f"client:{client}")
-    throttle.check(*keys)
+    stamp = throttle.reserve(*keys)
     with dbm.read() as db:
         u = db.scalar(select(m.User).where(m.User.name == name))
     try:
@@ -296,9 +335,9 @@ def login(dbm: Database, name: str, password: str, hours: float, client: str) ->
         good = u is not None and not u.disabled
     except (VerifyMismatchError, VerificationError, InvalidHashError):
         good = False
-    if not good:
-        throttle.fail(*keys)
+    if not good:  # the reserved attempt stays counted
         raise Unauthorized("wrong user name or password (or the account is disabled)", field="password")
+    throttle.release(stamp, *keys)
     throttle.ok(keys[0])
     secret = secrets.token_urlsafe(32)
     csrf = secrets.token_urlsafe(32)
@@ -310,6 +349,21 @@ def login(dbm: Database, name: str, password: str, hours: float, client: str) ->
         db.add(m.WebSession(user_id=u.id, token_sha256=sha256_hex(secret), csrf_token=csrf,
                             expires_at=expires))
     return u, secret, csrf, expires
+
+
+def change_password(dbm: Database, user_id: int, old_password: str, new_password: str, client: str) -> None:
+    """Change one's own password after checking the old one; the check is throttled like a
+    login (per account and per client, counted before verifying). A wrong old password is 403."""
+    with dbm.read() as db:
+        u = get_user(db, user_id)
+    keys = (f"account:{u.name[:200]}", f"client:{client}")
+    stamp = throttle.reserve(*keys, what="wrong passwords")
+    try:
+        hasher.verify(u.password_hash, old_password)
+    except (VerifyMismatchError, VerificationError, InvalidHashError):
+        raise Forbidden("the old password is wrong", field="old_password") from None
+    throttle.release(stamp, *keys)
+    update_user(dbm, user_id=u.id, password=new_password)
 
 
 def logout(dbm: Database, secret: str | None) -> None:

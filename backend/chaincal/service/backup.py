@@ -33,7 +33,7 @@ from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.pool import NullPool
 
-from .db import backend_name, display_url, sqlite_read_uri
+from .db import SqliteReadView, backend_name, display_url
 from .locks import MaintenanceError, ensure_writable, running_lock
 from .settings import Settings
 
@@ -121,9 +121,11 @@ def _sqlite_backup(settings: Settings, dest: Path) -> Path:
     if not src_path.is_file():
         raise MaintenanceError(f"no database at {src_path}; nothing to back up")
     dest, tmp = _target(dest, ".db")
+    view = SqliteReadView(src_path)
     try:
-        src = sqlite3.connect(sqlite_read_uri(src_path), uri=True, timeout=30)
+        src = sqlite3.connect(view.uri, uri=True, timeout=30)
     except sqlite3.Error as e:
+        view.close()
         raise MaintenanceError(f"{src_path}: cannot be opened for reading ({e})") from None
     try:
         dst = sqlite3.connect(tmp)
@@ -143,6 +145,7 @@ def _sqlite_backup(settings: Settings, dest: Path) -> Path:
         raise MaintenanceError(f"backup to {dest} failed: {e.strerror}") from None
     finally:
         src.close()
+        view.close()
     if ok != "ok":
         tmp.unlink(missing_ok=True)
         raise MaintenanceError(f"the backup copy failed its integrity check: {ok}")

@@ -48,6 +48,7 @@ def cmd_serve(args) -> int:
     from .db import Database, migrate
     from .demo import fill_demo
 
+    from .httpproto import protocol_class
     from .locks import ensure_writable, running_lock
     from .maintenance import refuse_open_network
 
@@ -69,9 +70,12 @@ def cmd_serve(args) -> int:
               flush=True)
         # X-Forwarded-For/-Proto are believed only from CHAINCAL_TRUSTED_PROXIES (uvicorn's own
         # default trusts them from 127.0.0.1, which would let any local client spoof its address)
+        # a request head that does not arrive within the timeout closes its connection
+        # (httpproto.py); a body that stops coming is answered 408 (app.BodyLimitMiddleware)
+        http = protocol_class(settings.request_timeout_seconds) or "auto"
         uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
                     proxy_headers=bool(settings.proxies), forwarded_allow_ips=settings.proxies or [],
-                    server_header=False)
+                    server_header=False, http=http, timeout_keep_alive=5)
     return 0
 
 

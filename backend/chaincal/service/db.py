@@ -18,6 +18,8 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import shutil
+import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -26,6 +28,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.pool import NullPool
 
+from .locks import MaintenanceError
 from .settings import Settings
 
 MIGRATIONS_DIR = Path(__file__).resolve().parents[3] / "migrations"
@@ -83,7 +86,8 @@ class Database:
         if self.is_sqlite and read_only:
             import sqlite3
 
-            uri = sqlite_read_uri(Path(make_url(url).database))
+            self._read_view = SqliteReadView(Path(make_url(url).database))  # sees the WAL too
+            uri = self._read_view.uri
             self.engine = create_engine("sqlite://", creator=lambda: sqlite3.connect(
                 uri, uri=True, check_same_thread=False, timeout=30), poolclass=NullPool)
             _sqlite_events(self.engine, read_only=True)
@@ -118,6 +122,9 @@ class Database:
 
     def dispose(self) -> None:
         self.engine.dispose()
+        view = getattr(self, "_read_view", None)
+        if view is not None:
+            view.close()
 
     def integrity_check(self) -> str:
         """``PRAGMA integrity_check`` of a SQLite store (``"ok"`` when sound)."""
@@ -213,16 +220,57 @@ def current_revision(settings: Settings) -> str | None:
         engine.dispose()
 
 
-def sqlite_read_uri(path: Path) -> str:
-    """A read-only SQLite URI for ``path``.
+class SqliteReadView:
+    """A read-only way into a SQLite store that sees every committed transaction, also those
+    still in its write-ahead log (``-wal``).
 
-    ``mode=ro`` when the folder can be written (a WAL reader needs the ``-shm`` file, and the
-    server may be writing meanwhile); ``immutable=1`` when the folder is read-only (then nobody
-    can be writing it, and a WAL database cannot be opened otherwise).
+    * The folder can be written: the file itself, ``mode=ro`` (a WAL reader needs the ``-shm``
+      file, and the server may be writing meanwhile).
+    * The folder is read-only and there is no WAL (or an empty one): the file, ``immutable=1``
+      (nobody can be writing it, and a WAL database cannot be opened otherwise).
+    * The folder is read-only and the WAL holds transactions (a copy taken off a PC after a
+      crash, before SQLite checkpointed): ``immutable=1`` would ignore the WAL and show an older
+      or empty store, so the database and its WAL are copied into a temporary folder and read
+      there. When they cannot be copied, :class:`MaintenanceError` says so: a partial store is
+      never read as if it were whole.
+
+    Call :meth:`close` when done (removes the copy).
     """
-    if os.access(path.parent, os.W_OK):
-        return f"file:{path}?mode=ro"
-    return f"file:{path}?immutable=1"
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self._tmp: Path | None = None
+        wal = self.path.with_name(self.path.name + "-wal")
+        if os.access(self.path.parent, os.W_OK):
+            self.uri = f"file:{self.path}?mode=ro"
+        elif not (wal.is_file() and wal.stat().st_size > 0):
+            self.uri = f"file:{self.path}?immutable=1"
+        else:
+            self.uri = self._copy_with_wal(wal)
+
+    def _copy_with_wal(self, wal: Path) -> str:
+        need = self.path.stat().st_size + wal.stat().st_size
+        tmp = Path(tempfile.mkdtemp(prefix="chaincal-read-"))
+        try:
+            if shutil.disk_usage(tmp).free < need + 2**20:
+                raise OSError(28, "not enough free space")
+            shutil.copyfile(self.path, tmp / self.path.name)
+            shutil.copyfile(wal, tmp / wal.name)
+        except OSError as e:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise MaintenanceError(
+                f"{self.path} is in a read-only folder and its write-ahead log {wal.name} holds "
+                f"transactions not yet in the database file; they cannot be read in place, and "
+                f"copying both ({need} bytes) to {tmp.parent} failed ({e.strerror or e}); copy the "
+                "data folder to a writable place (or set TMPDIR to a roomy folder) and run the "
+                "command there") from None
+        self._tmp = tmp
+        return f"file:{tmp / self.path.name}?mode=ro"
+
+    def close(self) -> None:
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
 
 
 def unreachable_message(settings: Settings, err: Exception) -> str:

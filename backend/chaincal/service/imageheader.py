@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from .errors import Invalid, PayloadTooLarge
 
 _SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+_PROGRESSIVE = {0xC2, 0xC6, 0xCA, 0xCE}
 _NO_LENGTH = {0xD8, 0x01, *range(0xD0, 0xD8)}  # SOI, TEM, RST0-7
 
 
@@ -37,6 +38,9 @@ class ImageHeader:
     height: int
     channels: int
     bytes_per_sample: int
+    #: what the decoder holds besides the output: a progressive JPEG keeps every DCT coefficient
+    #: of every component (2 bytes each) until its last scan
+    working_bytes: int = 0
 
     @property
     def pixels(self) -> int:
@@ -46,6 +50,11 @@ class ImageHeader:
     def decoded_bytes(self) -> int:
         """Bytes of the decoded array (width x height x channels x bytes per sample)."""
         return self.pixels * self.channels * self.bytes_per_sample
+
+    @property
+    def memory_bytes(self) -> int:
+        """Bytes a decode needs at its peak: the decoded array and the decoder's own buffers."""
+        return self.decoded_bytes + self.working_bytes
 
 
 def _jpeg(d: bytes) -> ImageHeader | None:
@@ -70,19 +79,37 @@ def _jpeg(d: bytes) -> ImageHeader | None:
             if i + 8 > n:
                 return None
             precision, h, w, comps = struct.unpack(">BHHB", d[i + 2:i + 8])
-            return ImageHeader(w, h, max(1, comps), 2 if precision > 8 else 1)
+            coefficients = 2 * w * h * max(1, comps) if marker in _PROGRESSIVE else 0
+            return ImageHeader(w, h, max(1, comps), 2 if precision > 8 else 1, coefficients)
         i += seg
     return None
 
 
+def _png_has_trns(d: bytes) -> bool:
+    """Whether a ``tRNS`` chunk comes before the first ``IDAT`` (where libpng reads it)."""
+    i = 8
+    while i + 8 <= len(d):
+        length = struct.unpack(">I", d[i:i + 4])[0]
+        kind = d[i + 4:i + 8]
+        if kind == b"tRNS":
+            return True
+        if kind in (b"IDAT", b"IEND"):
+            return False
+        i += 12 + length
+    return False
+
+
 def _png(d: bytes) -> ImageHeader | None:
+    """IHDR, with the channels OpenCV's ``IMREAD_UNCHANGED`` gives: grey 1; grey + alpha 4 (as
+    BGRA); RGB and palette 3, or 4 with a ``tRNS`` chunk (transparency becomes alpha); RGBA 4.
+    Samples of 16 bit are 2 bytes (a palette is 8 bit)."""
     if len(d) < 29 or d[12:16] != b"IHDR":
         return None
     w, h, depth, colour = struct.unpack(">IIBB", d[16:26])
-    channels = {0: 1, 2: 3, 3: 4, 4: 4, 6: 4}.get(colour)
-    if channels is None:
+    if colour not in (0, 2, 3, 4, 6):
         return None
-    return ImageHeader(w, h, channels, 2 if depth > 8 else 1)
+    channels = {0: 1, 4: 4, 6: 4}.get(colour) or (4 if _png_has_trns(d) else 3)
+    return ImageHeader(w, h, channels, 2 if depth > 8 and colour != 3 else 1)
 
 
 def _tiff_value(d: bytes, e: str, typ: int, count: int, at: int) -> int | None:
@@ -182,11 +209,14 @@ def check_image_limits(data: bytes, fmt: str, max_pixels: int, max_bytes: int, *
             f"the {kind} image is {hd.width}x{hd.height} = {hd.pixels} px, over the limit of "
             f"{max_pixels} px (CHAINCAL_MAX_IMAGE_PIXELS); it was refused before decoding",
             field=field, file=name, limit=max_pixels, width=hd.width, height=hd.height)
-    if hd.decoded_bytes > max_bytes:
+    if hd.memory_bytes > max_bytes:
+        extra = (f" and {hd.working_bytes} bytes of DCT coefficients a progressive JPEG keeps while "
+                 "decoding" if hd.working_bytes else "")
         raise PayloadTooLarge(
             f"the {kind} image would decode to {hd.decoded_bytes} bytes ({hd.width}x{hd.height} px, "
-            f"{hd.channels} channel(s) of {8 * hd.bytes_per_sample} bit), over the limit of "
+            f"{hd.channels} channel(s) of {8 * hd.bytes_per_sample} bit){extra}, over the limit of "
             f"{max_bytes} bytes (CHAINCAL_MAX_IMAGE_BYTES); it was refused before decoding; send "
-            "fewer channels or 8-bit samples", field=field, file=name, limit=max_bytes,
-            width=hd.width, height=hd.height, decoded_bytes=hd.decoded_bytes)
+            "fewer channels, 8-bit samples" + (" or a baseline JPEG" if hd.working_bytes else ""),
+            field=field, file=name, limit=max_bytes, width=hd.width, height=hd.height,
+            decoded_bytes=hd.decoded_bytes, memory_bytes=hd.memory_bytes)
     return hd

@@ -8,6 +8,7 @@ small in-process cache so the detection that follows an upload does not decode a
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import threading
 from collections import OrderedDict
@@ -16,8 +17,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .errors import Invalid, PayloadTooLarge, UnsupportedMedia
-from .imageheader import check_image_limits
+from .errors import Invalid, PayloadTooLarge, ServiceError, UnsupportedMedia
+from .imageheader import check_image_limits, read_header
 
 ACCEPTED = "PNG, JPEG, TIFF or BMP (8 or 16 bit, grey or colour)"
 EXTENSIONS = {"png": "png", "jpeg": "jpg", "tiff": "tif", "bmp": "bmp"}
@@ -135,6 +136,82 @@ def inspect_image(data: bytes, field: str = "file", name: str | None = None,
 
 
 # ------------------------------------------------------------------------------------------
+# How many bytes of pixels are decoded at once
+# ------------------------------------------------------------------------------------------
+class Busy(ServiceError):
+    """The service is busy decoding other images for longer than a request waits (503)."""
+
+    status_code = 503
+
+
+class MemoryBudget:
+    """A semaphore counted in bytes: the pixels being decoded (and the file bytes held for them)
+    at any one time stay within ``limit``.
+
+    Every decode of an upload, a bundle member, a stored image or a printable board holds
+    :meth:`hold` for its estimated size (read from the header) while the pixels exist outside the
+    bounded caches; more requests wait their turn (up to ``wait`` seconds, then 503). One
+    request larger than the whole budget runs alone. A thread that holds the budget already does
+    not wait for it again (no self-deadlock).
+    """
+
+    def __init__(self, limit: int, wait: float = 120.0):
+        self.limit, self.wait = int(limit), wait
+        self.used = 0
+        self.peak = 0
+        self._cond = threading.Condition()
+        self._mine = threading.local()
+
+    @contextlib.contextmanager
+    def hold(self, nbytes: int):
+        if getattr(self._mine, "depth", 0):
+            self._mine.depth += 1
+            try:
+                yield
+            finally:
+                self._mine.depth -= 1
+            return
+        n = max(0, min(int(nbytes), self.limit))
+        with self._cond:
+            if not self._cond.wait_for(lambda: self.used + n <= self.limit, timeout=self.wait):
+                raise Busy(f"the service is busy decoding other images (CHAINCAL_MAX_IMAGE_BYTES = "
+                           f"{self.limit} bytes at once) for more than {self.wait:g} s; retry",
+                           field="file", retry_after=30)
+            self.used += n
+            self.peak = max(self.peak, self.used)
+        self._mine.depth = 1
+        try:
+            yield
+        finally:
+            self._mine.depth = 0
+            with self._cond:
+                self.used -= n
+                self._cond.notify_all()
+
+
+_budgets: dict[int, MemoryBudget] = {}
+_budgets_lock = threading.Lock()
+
+
+def memory_budget() -> MemoryBudget:
+    """The process's decode budget, sized from ``CHAINCAL_MAX_IMAGE_BYTES`` (the largest image
+    the service decodes: one such image at a time, or several smaller ones)."""
+    limit = _limits()[1]
+    with _budgets_lock:
+        if limit not in _budgets:
+            _budgets[limit] = MemoryBudget(limit)
+        return _budgets[limit]
+
+
+def decode_cost(data: bytes | memoryview, fmt: str | None = None) -> int:
+    """Bytes a decode of ``data`` holds: the file plus its pixels as the header declares them
+    (the budget's whole limit when the header cannot be read: the decode then runs alone)."""
+    fmt = fmt or sniff_format(bytes(data[:32]))
+    hd = read_header(bytes(data[:1 << 20]) if len(data) > 1 << 20 else bytes(data), fmt) if fmt else None
+    return len(data) + (hd.memory_bytes if hd is not None else _limits()[1])
+
+
+# ------------------------------------------------------------------------------------------
 # Caches
 # ------------------------------------------------------------------------------------------
 class ByteBudgetCache:
@@ -176,7 +253,9 @@ class ByteBudgetCache:
             self._size = 0
 
 
-decoded_cache = ByteBudgetCache(400 * 1024**2)
+#: pixels decoded at upload, kept for the detection that follows (bounded: with the decode budget
+#: of :func:`memory_budget` it keeps the server's peak under 1 GB, bench/memory.py)
+decoded_cache = ByteBudgetCache(256 * 1024**2)
 preview_cache = ByteBudgetCache(64 * 1024**2)
 
 
@@ -190,10 +269,13 @@ def decode(sha256: str, data_loader) -> np.ndarray:
     """
     arr = decoded_cache.get(sha256)
     if arr is None:
-        arr = _imdecode(data_loader(), "stored", "image_id", None)
-        if arr is None:
-            raise Invalid("stored image cannot be decoded", field="image_id")
-        decoded_cache.put(sha256, arr)
+        data = data_loader()
+        with memory_budget().hold(decode_cost(data)):
+            arr = _imdecode(data, "stored", "image_id", None)
+            del data
+            if arr is None:
+                raise Invalid("stored image cannot be decoded", field="image_id")
+            decoded_cache.put(sha256, arr)
     return arr
 
 

@@ -24,8 +24,9 @@ from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import (JSON, Boolean, CheckConstraint, DateTime, Float, ForeignKey, Integer, LargeBinary,
-                        String, Text, UniqueConstraint)
-from sqlalchemy.orm import DeclarativeBase, Mapped, deferred, mapped_column, relationship
+                        String, Text, UniqueConstraint, event)
+from sqlalchemy import inspect as sa_inspect
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, deferred, mapped_column, relationship
 
 
 def utcnow() -> datetime:
@@ -501,6 +502,10 @@ class ApiToken(Base):
     token_sha256: Mapped[str] = mapped_column(String(64), unique=True)
     prefix: Mapped[str] = mapped_column(String(16))
     created_by: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    #: the account at the root of the issuing chain (None: issued by the site, with the CLI)
+    issuer_user_id: Mapped[int | None] = mapped_column(nullable=True, index=True)  # revision 0006
+    #: the token whose request issued this one (None: issued by a login or the CLI)
+    issuer_token_id: Mapped[int | None] = mapped_column(nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
     revoked_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     last_used_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
@@ -535,3 +540,28 @@ class AuditEvent(Base):
     status: Mapped[int | None] = mapped_column(Integer, nullable=True)
     session_id: Mapped[int | None] = mapped_column(Integer, nullable=True, index=True)
     detail: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+
+
+# ------------------------------------------------------------------------------------------
+# One length limit for every store
+# ------------------------------------------------------------------------------------------
+@event.listens_for(Session, "before_flush")
+def _refuse_long_text(session, flush_context, instances) -> None:
+    """Refuse (422) a text longer than its column before anything is written.
+
+    PostgreSQL refuses a ``varchar(200)`` value of 201 characters; SQLite would keep it. Checking
+    the declared lengths here gives one rule for both stores, whichever way the text came in (a
+    request body, an imported session.json, the CLI).
+    """
+    from .errors import Invalid
+
+    for obj in list(session.new) + list(session.dirty):
+        mapper = sa_inspect(obj).mapper
+        for attr in mapper.column_attrs:
+            col = attr.columns[0]
+            limit = getattr(col.type, "length", None)
+            value = obj.__dict__.get(attr.key)
+            if limit and isinstance(col.type, String) and isinstance(value, str) and len(value) > limit:
+                what = mapper.class_.__tablename__.replace("_", " ").rstrip("s")
+                raise Invalid(f"{attr.key} of the {what} has {len(value)} characters; at most {limit} "
+                              "are kept, shorten it", field=attr.key, limit=limit)

@@ -22,6 +22,8 @@
 ``CHAINCAL_ALLOWED_ORIGINS``   further origins (comma separated) allowed to send state-changing
                                browser requests, e.g. a reverse proxy's public https://name
 ``CHAINCAL_SQLITE_SYNCHRONOUS`` SQLite ``synchronous`` (default FULL: a commit survives power loss)
+``CHAINCAL_REQUEST_TIMEOUT_SECONDS`` a request whose headers, or the next part of whose body, do
+                               not arrive within this time is cut off (default 30)
 =============================  ===========================================================
 """
 
@@ -74,6 +76,9 @@ class Settings(BaseSettings):
                                  "(comma separated addresses or CIDR networks; default none)")
     session_hours: float = Field(12.0, gt=0, description="Lifetime of a browser login [h]")
     allowed_origins: str = Field("", description="Further origins for browser requests (comma separated)")
+    request_timeout_seconds: float = Field(30.0, gt=0, le=3600,
+                                           description="Longest wait for a request's headers or "
+                                           "the next part of its body [s]")
     sqlite_synchronous: str = Field("FULL", pattern="^(?i:OFF|NORMAL|FULL|EXTRA)$",
                                     description="SQLite synchronous pragma")
 

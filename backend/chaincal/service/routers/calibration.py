@@ -29,7 +29,7 @@ from .. import schemas as s
 from .. import store, views
 from ..db import Database
 from ..errors import Invalid
-from ..images import inspect_image
+from ..images import inspect_image, memory_budget
 from ..settings import Settings
 from .deps import get_dbm, get_settings, read_upload
 
@@ -147,7 +147,8 @@ def _plate_query(squares_x: int = Query(..., ge=2, le=200, description="Squares 
 
 
 def _file_name(spec: PlateSpec, name: str | None, ext: str) -> str:
-    stem = "".join(ch if ch.isalnum() or ch in "-_." else "-" for ch in (name or "board"))[:60]
+    # ASCII only: the name is in a header (Content-Disposition), which HTTP writes as Latin-1
+    stem = "".join(ch if ch.isascii() and ch.isalnum() or ch in "-_." else "-" for ch in (name or "board"))[:60]
     return (f"{stem}-charuco-{spec.squares[0]}x{spec.squares[1]}-{spec.square_mm:g}mm-"
             f"{spec.dictionary}-ids{spec.first_marker_id}-{spec.last_marker_id}.{ext}")
 
@@ -159,11 +160,13 @@ def _board(spec: PlateSpec, kind: Literal["png", "pdf"], dpi: float, margin_mm: 
                "Content-Disposition": f"{'attachment' if download else 'inline'}; "
                                       f'filename="{_file_name(spec, name, kind)}"'}
     if kind == "png":
-        data = boards.board_png(spec, dpi, margin_mm)
         px = boards.board_pixels(spec, dpi / boards.MM_PER_INCH, margin_mm)
+        with memory_budget().hold(3 * px[0] * px[1]):  # the pixels, PIL's copy, the PNG
+            data = boards.board_png(spec, dpi, margin_mm)
         headers.update({"X-Dpi": f"{dpi:g}", "X-Image-Size-Px": f"{px[0]}x{px[1]}"})
         return Response(data, media_type="image/png", headers=headers)
-    data = boards.board_pdf(spec, margin_mm, name)
+    with memory_budget().hold(8 * boards.PDF_MAX_PIXELS):  # raster, figure, PDF
+        data = boards.board_pdf(spec, margin_mm, name)
     pw, ph = boards.pdf_page_mm(spec, margin_mm)
     headers["X-Page-Size-Mm"] = f"{pw:g}x{ph:g}"
     return Response(data, media_type="application/pdf", headers=headers)

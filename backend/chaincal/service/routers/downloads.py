@@ -145,7 +145,7 @@ def _attachment(content: bytes, filename: str, media_type: str) -> Response:
     if ascii_name != filename:
         disp += f"; filename*=UTF-8''{quote(filename)}"
     return Response(content, media_type=media_type, headers={"Content-Disposition": disp,
-                                                             "Cache-Control": "no-cache"})
+                                                             "Cache-Control": "private, no-cache"})
 
 
 def _guidance(dbm: Database, ctx: ResultContext, kind: str) -> dict:

@@ -113,7 +113,7 @@ def study_plot(study_id: int, plot: str, fmt: str, dbm: Database = Depends(get_d
         return st.figure_bytes(fig, fmt)
 
     data = _cache(("plot", plot, fmt) + key, render)
-    return Response(data, media_type=MEDIA[fmt], headers={"Cache-Control": "no-cache"})
+    return Response(data, media_type=MEDIA[fmt], headers={"Cache-Control": "private, no-cache"})
 
 
 @router.get("/studies/{study_id}/report.pdf", responses=ERR, summary="PDF report of the study")
@@ -122,7 +122,7 @@ def study_report(study_id: int, dbm: Database = Depends(get_dbm)) -> Response:
 
     key, doc = _study(dbm, study_id)
     pdf = _cache(("report",) + key, lambda: make_report(doc, extra={"study id": study_id}))
-    slug = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in doc.get("name") or "study")[:80]
+    slug = "".join(ch if ch.isascii() and ch.isalnum() or ch in "-_" else "_" for ch in doc.get("name") or "study")[:80]
     return Response(pdf, media_type="application/pdf",
                     headers={"Content-Disposition": f'attachment; filename="{slug}_study_report.pdf"',
-                             "Cache-Control": "no-cache"})
+                             "Cache-Control": "private, no-cache"})

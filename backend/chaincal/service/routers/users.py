@@ -89,6 +89,9 @@ class TokenOut(s.Out):
     role: Role
     prefix: str
     created_by: str | None
+    issuer_user_id: int | None = Field(None, description="the account at the root of the chain that issued "
+                                       "the token (it is revoked with that account); none: the site (CLI)")
+    issuer_token_id: int | None = Field(None, description="the token that issued this one (revoked with it)")
     created_at: datetime
     revoked_at: datetime | None
     last_used_at: datetime | None
@@ -158,20 +161,14 @@ def me(request: Request) -> Me:
               csrf_token=p.csrf_token)
 
 
-@router.put("/auth/password", status_code=204, responses=ERR,
+@router.put("/auth/password", status_code=204, responses={**ERR, 429: {"model": s.ErrorBody}},
             summary="Change one's own password (browser login); ends one's other logins")
 def change_password(body: PasswordIn, request: Request, dbm: Database = Depends(get_dbm)) -> Response:
     p = auth.principal_of(request)
     if p is None or p.user_id is None:
         raise auth.Forbidden("only a logged-in user can change a password; tokens and the local "
                              "single-user mode have none", field="password")
-    with dbm.read() as db:
-        u = auth.get_user(db, p.user_id)
-    try:
-        auth.hasher.verify(u.password_hash, body.old_password)
-    except Exception:  # noqa: BLE001
-        raise auth.Forbidden("the old password is wrong", field="old_password") from None
-    auth.update_user(dbm, user_id=u.id, password=body.new_password)
+    auth.change_password(dbm, p.user_id, body.old_password, body.new_password, _client(request))
     return Response(status_code=204)
 
 
@@ -213,7 +210,7 @@ def list_tokens(dbm: Database = Depends(get_dbm)) -> list[TokenOut]:
              summary="Issue an API token for a robot or script (admin); the secret is shown once")
 def new_token(body: TokenIn, request: Request, dbm: Database = Depends(get_dbm)) -> TokenIssued:
     p = auth.principal_of(request)
-    t, secret = auth.issue_token(dbm, body.name, body.role, p.actor if p else None)
+    t, secret = auth.issue_token(dbm, body.name, body.role, p.actor if p else None, issuer=p)
     return TokenIssued(**TokenOut.model_validate(t).model_dump(), token=secret)
 
 

@@ -14,7 +14,7 @@ from .. import models as m
 from .. import schemas as s
 from ..db import Database
 from ..errors import Conflict, Invalid, NotFound
-from ..images import EXTENSIONS, decoded_cache, inspect_image
+from ..images import EXTENSIONS, decode_cost, decoded_cache, inspect_image, memory_budget
 from .common import (add_reading, check_filename, ensure_editable, get_or_404, load_session,
                      load_session_for_write, object_plates, session_cameras, store_image, stored_item, to_mm)
 
@@ -384,15 +384,19 @@ def add_heading_reading(dbm: Database, session_id: int, body: s.HeadingReadingIn
 
 
 def upload_image(dbm: Database, data: bytes) -> s.ImageOut:
-    """Check and store an uploaded image (identical bytes are stored once)."""
-    info = inspect_image(data, field="file")
-    pixels = info.pixels
+    """Check and store an uploaded image (identical bytes are stored once).
+
+    The decode holds the memory budget (:func:`chaincal.service.images.memory_budget`) until its
+    pixels are in the bounded cache; the row is written after that."""
+    with memory_budget().hold(decode_cost(data)):
+        info = inspect_image(data, field="file")
+        decoded_cache.put(info.sha256, info.pixels)
+        info.pixels = None  # type: ignore[assignment]
     with dbm.write() as db:
         row, created = store_image(db, info, data)
         out = s.ImageOut(id=row.id, sha256=row.sha256, format=row.format, byte_size=row.byte_size,
                          width=row.width, height=row.height, channels=row.channels,
                          bit_depth=row.bit_depth, created_at=row.created_at, deduplicated=not created)
-    decoded_cache.put(info.sha256, pixels)
     return out
 
 

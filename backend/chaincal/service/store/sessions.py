@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import unicodedata
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -155,15 +156,29 @@ def finalise_session(dbm: Database, session_id: int, body: s.FinaliseIn) -> None
             if res is None:
                 raise Conflict(f"session {session_id} has no result yet; run it first "
                                f"(POST /api/sessions/{session_id}/run)", field="session_id")
-        reason = (body.override_reason or "").strip() or None
+        reason = visible_text(body.override_reason)
         bad = failing_checks(res.document)
         if bad and reason is None:
             names = ", ".join(f"{c.get('id')} ({c.get('field')})" for c in bad)
             raise Conflict(f"result {res.id} has {len(bad)} failing check(s): {names}; fix the inputs and "
-                           "run again, or give override_reason saying why the result is accepted anyway",
+                           "run again, or give override_reason saying why the result is accepted anyway (visible "
+                           "text: blanks and invisible characters alone are no reason)",
                            field="override_reason", result_id=res.id, checks=bad)
         db.add(m.Finalisation(session_id=sess.id, result_id=res.id, note=body.note,
                               override_reason=reason))
+
+
+#: Unicode categories that show nothing by themselves: controls, format characters, separators,
+#: combining marks, private use, unassigned
+_INVISIBLE = {"Cc", "Cf", "Zs", "Zl", "Zp", "Mn", "Me", "Co", "Cn"}
+
+
+def visible_text(text: str | None) -> str | None:
+    """``text`` without surrounding blanks, or None when nothing in it is visible: only white
+    space, format characters (zero-width space U+200B, joiners, BOM) or control characters."""
+    text = (text or "").strip()
+    visible = any(not c.isspace() and unicodedata.category(c) not in _INVISIBLE for c in text)
+    return text if visible else None
 
 
 def failing_checks(document: str | dict) -> list[dict]:

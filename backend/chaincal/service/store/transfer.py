@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import io
 import json
+import tempfile
 import zipfile
-from pathlib import PurePosixPath
+from pathlib import Path, PurePosixPath
 
 from sqlalchemy import select
 
@@ -15,7 +16,7 @@ from .. import models as m
 from .. import schemas as s
 from ..db import Database
 from ..errors import Invalid, PayloadTooLarge, UnsupportedMedia, from_core
-from ..images import ImageInfo, decoded_cache, inspect_image
+from ..images import ImageInfo, decode_cost, decoded_cache, inspect_image, memory_budget
 from ..settings import Settings
 from ..textcheck import surrogate_path
 from .assemble import assemble_bundle
@@ -110,35 +111,61 @@ def import_bundle(dbm: Database, lb: LoadedBundle) -> s.BundleImported:
     """Store a loaded bundle as a new session (all or nothing).
 
     Every image is checked (type, completeness, size against its camera) before the single
-    write transaction starts.
+    write transaction starts. Memory stays bounded whatever the number of members: each member
+    is inflated to a temporary file in 1 MB steps, then checked alone while it holds the decode
+    budget (:func:`chaincal.service.images.memory_budget`), and its bytes are read back one
+    member at a time into the transaction.
     """
+    with tempfile.TemporaryDirectory(prefix="chaincal-import-") as tmp:
+        infos = _check_members(lb, Path(tmp))
+        return _store_bundle(dbm, lb, infos)
+
+
+def _check_members(lb: LoadedBundle, tmp: Path) -> dict[str, tuple[ImageInfo, Path]]:
+    """Each image of the bundle spooled to ``tmp`` and checked, one at a time."""
     b = lb.bundle
     fields = _image_fields(b)
     cam_of = b.image_cameras()
-    infos: dict[str, tuple[ImageInfo, bytes]] = {}
-    for name in b.image_names():
+    infos: dict[str, tuple[ImageInfo, Path]] = {}
+    for k, name in enumerate(b.image_names()):
+        path = tmp / f"{k:05d}.img"
         try:
-            raw = lb.images.raw(name)
+            with open(path, "wb") as f:
+                lb.extract(name, f)
         except ChaincalError as e:
-            raise Invalid(f"{e.message}; add it to the zip or fix the file name", field=fields.get(name),
-                          file=name) from None
-        info = inspect_image(raw, field=fields.get(name, "file"), name=name)
-        cam = b.cameras.get(cam_of.get(name, ""))
-        if cam is not None and (info.width, info.height) != (cam.width, cam.height):
-            raise Invalid(f"image is {info.width}x{info.height} px but camera {cam_of[name]!r} is "
-                          f"{cam.width}x{cam.height} px; use the camera's full-resolution images",
-                          field=fields.get(name), file=name)
-        decoded_cache.put(info.sha256, info.pixels)
-        info.pixels = None  # type: ignore[assignment]
-        infos[name] = (info, raw)
+            if "missing" in e.message:
+                raise Invalid(f"{e.message}; add it to the zip or fix the file name", field=fields.get(name),
+                              file=name) from None
+            raise from_core(e) from None
+        with open(path, "rb") as f:
+            head = f.read(1 << 20)
+        with memory_budget().hold(path.stat().st_size - len(head) + decode_cost(head)):
+            raw = path.read_bytes()
+            info = inspect_image(raw, field=fields.get(name, "file"), name=name)
+            del raw
+            cam = b.cameras.get(cam_of.get(name, ""))
+            if cam is not None and (info.width, info.height) != (cam.width, cam.height):
+                raise Invalid(f"image is {info.width}x{info.height} px but camera {cam_of[name]!r} is "
+                              f"{cam.width}x{cam.height} px; use the camera's full-resolution images",
+                              field=fields.get(name), file=name)
+            decoded_cache.put(info.sha256, info.pixels)
+            info.pixels = None  # type: ignore[assignment]
+        infos[name] = (info, path)
+    return infos
 
+
+def _store_bundle(dbm: Database, lb: LoadedBundle, infos: dict[str, tuple[ImageInfo, Path]]) -> s.BundleImported:
+    b = lb.bundle
     with dbm.write() as db:
         image_ids: dict[str, int] = {}
         new = 0
-        for name, (info, raw) in infos.items():
-            row, created = store_image(db, info, raw)
+        for name, (info, path) in infos.items():
+            # the bytes, and the database driver's copy of them; no decode waits for the store
+            with memory_budget().hold(2 * info.byte_size):
+                row, created = store_image(db, info, path.read_bytes())
             image_ids[name] = row.id
             new += int(created)
+            db.expunge(row)  # the session keeps no image bytes: one member in memory at a time
         cams = {k: camera_row(db, k, spec) for k, spec in b.cameras.items()}
         robot = robot_row(db, b.robot.name, list(b.robot.reflector_rcs))
         obj = m.CalibrationObject(name=b.name, reference_plate=b.reference_plate,
