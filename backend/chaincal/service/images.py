@@ -217,8 +217,9 @@ def decode_cost(data: bytes | memoryview, fmt: str | None = None) -> int:
 class ByteBudgetCache:
     """A thread-safe LRU cache bounded by the total size of its values (bytes)."""
 
-    def __init__(self, max_bytes: int):
+    def __init__(self, max_bytes: int, max_item: int | None = None):
         self.max_bytes = max_bytes
+        self.max_item = max_bytes if max_item is None else max_item  # larger values are not kept
         self._items: OrderedDict = OrderedDict()
         self._size = 0
         self._lock = threading.Lock()
@@ -236,7 +237,7 @@ class ByteBudgetCache:
 
     def put(self, key, value) -> None:
         n = self._nbytes(value)
-        if n > self.max_bytes:
+        if n > self.max_item:
             return
         with self._lock:
             if key in self._items:
@@ -253,9 +254,10 @@ class ByteBudgetCache:
             self._size = 0
 
 
-#: pixels decoded at upload, kept for the detection that follows (bounded: with the decode budget
-#: of :func:`memory_budget` it keeps the server's peak under 1 GB, bench/memory.py)
-decoded_cache = ByteBudgetCache(256 * 1024**2)
+#: pixels decoded at upload, kept for the detection that follows. Bounded, and an image over 64 MB
+#: of pixels is decoded again when needed instead of kept: with the decode budget of
+#: :func:`memory_budget` this keeps the server's peak under 1 GB (bench/memory.py)
+decoded_cache = ByteBudgetCache(256 * 1024**2, max_item=64 * 1024**2)
 preview_cache = ByteBudgetCache(64 * 1024**2)
 
 

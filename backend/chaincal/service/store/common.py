@@ -9,7 +9,7 @@ from collections.abc import Iterable
 from pathlib import PurePosixPath
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload, undefer
 
@@ -96,6 +96,30 @@ def store_image(db: Session, info: ImageInfo, data: bytes) -> tuple[m.Image, boo
         row = db.scalar(select(m.Image).where(m.Image.sha256 == info.sha256))
         return row, False
     return row, True
+
+
+def store_image_file(db: Session, info: ImageInfo, path) -> tuple[int, bool]:
+    """Like :func:`store_image` for bytes in the file ``path``: the image row's id and whether it
+    was inserted. On SQLite the bytes are streamed into the row 1 MB at a time (incremental blob
+    I/O), so a 192 MB image costs no 192 MB of memory (a plain insert holds three copies: the
+    bytes, the bound parameter, the record); other stores get the bytes in one piece."""
+    from pathlib import Path
+
+    if db.get_bind().dialect.name != "sqlite":
+        row, created = store_image(db, info, Path(path).read_bytes())
+        return row.id, created
+    found = db.scalar(select(m.Image.id).where(m.Image.sha256 == info.sha256))
+    if found is not None:
+        return found, False
+    image_id = db.execute(insert(m.Image).values(
+        sha256=info.sha256, format=info.format, byte_size=info.byte_size, width=info.width,
+        height=info.height, channels=info.channels, bit_depth=info.bit_depth,
+        data=func.zeroblob(info.byte_size), created_at=m.utcnow())).inserted_primary_key[0]
+    raw = db.connection().connection.driver_connection  # the transaction's sqlite3 connection
+    with raw.blobopen("images", "data", image_id) as blob, open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            blob.write(chunk)
+    return image_id, True
 
 
 def camera_row(db: Session, name: str, spec: CameraSpec) -> m.Camera:

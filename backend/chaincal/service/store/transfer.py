@@ -20,7 +20,7 @@ from ..images import ImageInfo, decode_cost, decoded_cache, inspect_image, memor
 from ..settings import Settings
 from ..textcheck import surrogate_path
 from .assemble import assemble_bundle
-from .common import add_reading, camera_row, load_session, plate_row, robot_row, store_image
+from .common import add_reading, camera_row, load_session, plate_row, robot_row, store_image_file
 
 
 
@@ -159,13 +159,13 @@ def _store_bundle(dbm: Database, lb: LoadedBundle, infos: dict[str, tuple[ImageI
     with dbm.write() as db:
         image_ids: dict[str, int] = {}
         new = 0
+        streamed = db.get_bind().dialect.name == "sqlite"
         for name, (info, path) in infos.items():
-            # the bytes, and the database driver's copy of them; no decode waits for the store
-            with memory_budget().hold(2 * info.byte_size):
-                row, created = store_image(db, info, path.read_bytes())
-            image_ids[name] = row.id
+            # SQLite: streamed from the file; else the bytes and the driver's copies of them
+            # (no thread holding the budget waits for the store, so this cannot deadlock)
+            with memory_budget().hold(0 if streamed else 3 * info.byte_size):
+                image_ids[name], created = store_image_file(db, info, path)
             new += int(created)
-            db.expunge(row)  # the session keeps no image bytes: one member in memory at a time
         cams = {k: camera_row(db, k, spec) for k, spec in b.cameras.items()}
         robot = robot_row(db, b.robot.name, list(b.robot.reflector_rcs))
         obj = m.CalibrationObject(name=b.name, reference_plate=b.reference_plate,
