@@ -11,7 +11,7 @@ from pathlib import Path, PurePosixPath
 from sqlalchemy import select
 
 from ...bundle import (Bundle, LoadedBundle, load_bundle_zip)
-from ...errors import ChaincalError
+from ...errors import ChaincalError, ImageError
 from .. import models as m
 from .. import schemas as s
 from ..db import Database
@@ -132,10 +132,10 @@ def _check_members(lb: LoadedBundle, tmp: Path) -> dict[str, tuple[ImageInfo, Pa
         try:
             with open(path, "wb") as f:
                 lb.extract(name, f)
-        except ChaincalError as e:
-            if "missing" in e.message:
-                raise Invalid(f"{e.message}; add it to the zip or fix the file name", field=fields.get(name),
-                              file=name) from None
+        except ImageError as e:  # not in the zip
+            raise Invalid(f"{e.message}; add it to the zip or fix the file name", field=fields.get(name),
+                          file=name) from None
+        except ChaincalError as e:  # inflates past a limit, or corrupt
             raise from_core(e) from None
         with open(path, "rb") as f:
             head = f.read(1 << 20)
