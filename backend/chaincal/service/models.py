@@ -503,7 +503,7 @@ class ApiToken(Base):
     prefix: Mapped[str] = mapped_column(String(16))
     created_by: Mapped[str | None] = mapped_column(String(200), nullable=True)
     #: the account at the root of the issuing chain (None: issued by the site, with the CLI)
-    issuer_user_id: Mapped[int | None] = mapped_column(nullable=True, index=True)  # revision 0007
+    issuer_user_id: Mapped[int | None] = mapped_column(nullable=True, index=True)  # revision 0008
     #: the token whose request issued this one (None: issued by a login or the CLI)
     issuer_token_id: Mapped[int | None] = mapped_column(nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)

@@ -1,8 +1,8 @@
 """API tokens: the account that issued each token (through any chain of tokens) and the token
 that issued it, so that revoking an account's tokens reaches every token issued with them.
 
-Revision ID: 0007_token_issuer
-Revises: 0006_guidance_target
+Revision ID: 0008_token_issuer
+Revises: 0007_summaries
 Create Date: 2026-12-21
 """
 from __future__ import annotations
@@ -10,8 +10,8 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import op
 
-revision = '0007_token_issuer'
-down_revision = '0006_guidance_target'
+revision = '0008_token_issuer'
+down_revision = '0007_summaries'
 branch_labels = None
 depends_on = None
 
