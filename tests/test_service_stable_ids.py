@@ -142,3 +142,34 @@ def test_concurrent_positional_removals_are_the_same_on_both_stores(server, clie
     assert client.get(f"/api/sessions/{sid}").json()["captures"] == []
     trail = client.get(f"/api/sessions/{sid}/audit").json()
     assert len([e for e in trail if e.get("method") == "DELETE"]) == 3
+
+
+def test_finalising_a_result_of_other_inputs_is_refused(client, bundle):
+    """Compute, then correct a capture's yaw and remove a capture: the session says what changed
+    since the run, finalising answers 409 naming it and stores nothing; after a new run it is
+    accepted. A fresh result (no edit since) has no changes and finalises."""
+    from test_service_support import wait_job
+
+    sid = _import(client, bundle)
+    assert wait_job(client, client.post(f"/api/sessions/{sid}/run").json()["job_id"])["state"] == "succeeded"
+    d = client.get(f"/api/sessions/{sid}").json()
+    assert d["stale_inputs"] == []
+    cap = d["captures"][1]
+    pose = dict(cap["robot_pose"])
+    pose["yaw_deg"] += 2.0
+    pose = {k: v for k, v in pose.items() if v is not None}
+    assert client.patch(f"/api/sessions/{sid}/captures/1", params={"expected_id": cap["id"]},
+                        json={"robot_pose": pose}).status_code == 200
+    assert client.delete(f"/api/sessions/{sid}/captures/2").status_code == 204
+    stale = client.get(f"/api/sessions/{sid}").json()["stale_inputs"]
+    assert stale[0] == "captures: 3 then, 2 now" and any("captures 2 (" in c and "robot_pose" in c for c in stale), stale
+    r = client.post(f"/api/sessions/{sid}/finalise", json={"note": "ok"})
+    assert r.status_code == 409, r.text
+    det = r.json()["detail"]
+    assert det["field"] == "result_id" and det["changes"] == stale
+    assert "was computed from other inputs" in det["message"] and "captures: 3 then, 2 now" in det["message"]
+    assert client.get(f"/api/sessions/{sid}").json()["finalised"] is None
+    assert wait_job(client, client.post(f"/api/sessions/{sid}/run").json()["job_id"])["state"] == "succeeded"
+    assert client.get(f"/api/sessions/{sid}").json()["stale_inputs"] == []
+    r = client.post(f"/api/sessions/{sid}/finalise", json={"note": "ok", "override_reason": "test data"})
+    assert r.status_code == 200, r.text

@@ -112,6 +112,14 @@ def enqueue_run(dbm: Database, session_id: int) -> tuple[m.Job, bool]:
         return job, True
 
 
+def _digest(raw: bytes, doc: dict) -> str:
+    """The inputs digest of a result: its session as validated and its images' SHA-256."""
+    from .store.staleness import inputs_digest, normalised
+
+    images = (doc.get("inputs") or {}).get("images") or {}
+    return inputs_digest(normalised(raw), {k: v for k, v in images.items() if isinstance(v, str)})
+
+
 def _original_if_unchanged(sess: m.CalibrationSession, bundle, raw: bytes) -> bytes:
     """The imported session.json when the session still says the same (same hashes as the CLI)."""
     original = sess.imported_session_json
@@ -265,7 +273,8 @@ def run_job(dbm: Database, job_id: int, wid: str, attempt: int) -> None:
     now = m.utcnow()
     with dbm.write() as db:
         if error is None:
-            res = add_result(db, session_id, doc, job_id=job_id, session_sha256=sha256(raw), text=text)
+            res = add_result(db, session_id, doc, job_id=job_id, session_sha256=sha256(raw), text=text,
+                             inputs_digest=_digest(raw, doc))
             values = dict(state="succeeded", progress=1.0, message="succeeded", result_id=res.id,
                           finished_at=now, lease_expires_at=None)
         else:

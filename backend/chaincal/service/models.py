@@ -398,6 +398,9 @@ class Result(Base):
     job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="SET NULL"),
                                                unique=True, nullable=True)
     session_sha256: Mapped[str] = mapped_column(String(64))
+    #: digest of the inputs (validated session and image bytes) the result was computed from,
+    #: see :func:`chaincal.service.store.staleness.inputs_digest`; None for results stored before it
+    inputs_digest: Mapped[str | None] = mapped_column(String(64), nullable=True)
     inputs: Mapped[dict[str, Any]] = mapped_column(JSON)
     software_name: Mapped[str] = mapped_column(String(100))
     software_version: Mapped[str] = mapped_column(String(50))

@@ -537,6 +537,9 @@ class SessionDetail(SessionSummary):
     evaluation: EvaluationOut | None
     heading_readings: list[ReadingOut]
     completeness: Completeness
+    stale_inputs: list[str] = Field(default_factory=list, description=(
+        "What changed in the inputs since the latest result was computed (empty: the result is "
+        "of the current inputs, or there is none); finalising a stale result answers 409"))
     finalised: Finalised | None
     results: list[ResultSummary]
     jobs: list[JobOut]

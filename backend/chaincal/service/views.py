@@ -12,6 +12,7 @@ from .figures import figures_of, listed
 from .jobs import job_out
 from .listing import session_summaries
 from .store import assemble_bundle, completeness, naive_utc, object_frozen, session_cameras
+from .store.staleness import result_changes
 
 
 def reading_out(r: m.TrackerReading) -> s.ReadingOut:
@@ -179,10 +180,19 @@ def session_detail(db: Session, sess: m.CalibrationSession) -> s.SessionDetail:
         object=object_out(db, sess.object, cams), captures=captures, evaluation=ev,
         heading_readings=[reading_out(r) for r in sess.readings if r.role == "heading"],
         completeness=comp,
+        stale_inputs=_stale_inputs(db, sess, fin),
         finalised=s.Finalised(result_id=fin.result_id, note=fin.note, override_reason=fin.override_reason,
                               finalised_at=fin.finalised_at)
         if fin else None,
         results=results, jobs=jobs)
+
+
+def _stale_inputs(db: Session, sess: m.CalibrationSession, fin: m.Finalisation | None) -> list[str]:
+    """What changed since the session's latest result (nothing for a finalised session)."""
+    if fin is not None:
+        return []
+    res = db.scalar(select(m.Result).where(m.Result.session_id == sess.id).order_by(m.Result.id.desc()).limit(1))
+    return result_changes(db, sess, res) if res is not None else []
 
 
 def count(db: Session, model) -> int:

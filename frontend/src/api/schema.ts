@@ -2941,6 +2941,11 @@ export interface components {
             robot: components["schemas"]["RobotRef"];
             robot_detail: components["schemas"]["RobotOut"];
             /**
+             * Stale Inputs
+             * @description What changed in the inputs since the latest result was computed (empty: the result is of the current inputs, or there is none); finalising a stale result answers 409
+             */
+            stale_inputs?: string[];
+            /**
              * State
              * @enum {string}
              */

@@ -7,7 +7,7 @@ import { ChainGraph } from '../components/charts';
 import { PoseView } from '../components/PoseView';
 import { RunPanel } from '../components/RunPanel';
 import { Badge, Card, Msg } from '../components/ui';
-import { ChecksList, ConfirmDialog } from '../components/truth';
+import { ChecksList, ConfirmDialog, RevisionAction } from '../components/truth';
 import { resultChecks, type Check } from '../state/truth';
 import type { Mat4 } from '../lib/pose';
 import { fmt } from '../lib/units';
@@ -61,9 +61,20 @@ export function ResultStep() {
   }
   const reg = r.calibration_object?.registration;
   const finalised = detail?.finalised ?? null;
+  const stale = detail?.stale_inputs ?? [];
   const path = r.calibration_object?.path ?? state.setup.chainOrder;
   return (
     <div>
+      {stale.length > 0 && (
+        <Card title="This result is out of date" testid="result-stale-card">
+          <Msg kind="warn" testid="result-stale">
+            The result was computed from other inputs than the session has now: {stale.join('; ')}. Run the calibration again
+            before finalising.
+          </Msg>
+          <RunPanel testid="stale-run" label="Run again" />
+        </Card>
+      )}
+      {finalised && <RevisionAction sessionId={id} step={5} testid="result-new-revision" />}
       <Card title="Summary" testid="result-summary">
         <dl className="kv">
           <dt>Session</dt><dd data-testid="result-session">{id}{state.name ? ` — ${state.name}` : ''}{r.name ? ` (${r.name})` : ''}</dd>
@@ -145,7 +156,7 @@ export function ResultStep() {
         <AuditTrail sessionId={id} refreshKey={`${resultId}-${finalised?.finalised_at ?? ''}`} testid="audit" />
       </Card>
 
-      {!finalised && !state.readOnly && <FinaliseCard sessionId={id} checks={resultChecks(r)} onDone={refresh} />}
+      {!finalised && !state.readOnly && <FinaliseCard sessionId={id} checks={resultChecks(r)} stale={stale} onDone={refresh} />}
     </div>
   );
 }
@@ -161,7 +172,7 @@ function failingFrom(e: unknown): Check[] | null {
 
 /** Finalise with a confirmation tap; with failing checks, a non-empty reason is asked for and sent
  * as override_reason (the service refuses with 409 otherwise). */
-function FinaliseCard(props: { sessionId: string; checks: Check[]; onDone: () => Promise<unknown> }) {
+function FinaliseCard(props: { sessionId: string; checks: Check[]; stale: string[]; onDone: () => Promise<unknown> }) {
   const [open, setOpen] = useState(false);
   const [reason, setReason] = useState('');
   const [failing, setFailing] = useState<Check[]>(() => props.checks.filter((c) => c.status === 'fail'));
@@ -189,6 +200,8 @@ function FinaliseCard(props: { sessionId: string; checks: Check[]; onDone: () =>
       } else {
         setOpen(false);
         setError(e instanceof ApiError ? e.message : String(e));
+        // A result of other inputs: re-read the session, which then offers to run again.
+        if (e instanceof ApiError && e.status === 409 && e.field === 'result_id') await props.onDone();
       }
     } finally {
       setBusy(false);
@@ -198,7 +211,8 @@ function FinaliseCard(props: { sessionId: string; checks: Check[]; onDone: () =>
     <Card title="Accept the calibration" testid="finalise-card">
       <p className="hint">Finalising makes the session and its calibration object immutable; later edits create a new revision.</p>
       {!open && error && <Msg kind="error" testid="finalise-error">{error}</Msg>}
-      <button type="button" className="btn" data-testid="finalise" onClick={() => { setError(null); setOpen(true); }}>Finalise…</button>
+      {props.stale.length > 0 && <p className="hint" data-testid="finalise-stale">Finalise is off: the result is out of date (run again first).</p>}
+      <button type="button" className="btn" data-testid="finalise" disabled={props.stale.length > 0} onClick={() => { setError(null); setOpen(true); }}>Finalise…</button>
       {open && (
         <ConfirmDialog
           title={needReason ? 'Finalise despite failing checks?' : 'Finalise this calibration?'}

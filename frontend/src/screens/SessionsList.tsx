@@ -167,6 +167,7 @@ export function SessionsList() {
                           Continue
                         </button>
                       )}
+                      {r.state === 'finalised' && <NewRevisionButton id={r.id} />}
                     </td>
                   </tr>
                 ))}
@@ -207,6 +208,37 @@ function FiguresCells(props: { r: SessionSummary }) {
       <td data-testid={`worst-${id}`}>
         {w ? <Badge kind={w.status === 'fail' ? 'bad' : 'warn'}>{w.status}: {w.id}</Badge> : <Badge kind="ok">no failing check</Badge>}
       </td>
+    </>
+  );
+}
+
+/** A new editable revision of a finalised session, opened at its set-up. */
+function NewRevisionButton(props: { id: number }) {
+  const [busy, setBusy] = useState(false);
+  const [error, setError] = useState<string | null>(null);
+  return (
+    <>
+      <button
+        type="button"
+        className="btn small"
+        data-testid={`revise-${props.id}`}
+        disabled={busy}
+        onClick={async () => {
+          setBusy(true);
+          setError(null);
+          try {
+            const d = await api.revise(props.id);
+            navigate({ page: 'session', id: String(d.id), step: 0, view: false });
+          } catch (e) {
+            setError(e instanceof ApiError ? e.message : String(e));
+          } finally {
+            setBusy(false);
+          }
+        }}
+      >
+        {busy ? 'Creating…' : 'New revision'}
+      </button>
+      {error && <Msg kind="error" testid={`revise-${props.id}-error`}>{error}</Msg>}
     </>
   );
 }

@@ -126,6 +126,9 @@ export function trueStepStatus(s: WizardState, step: StepIndex, detail: Detail |
         if (s.evaluation.shots.some((x) => !x.itemId && !x.image?.itemId)) add('add the new shot to the session');
         break;
       }
+      case 5:
+        if (detail.stale_inputs?.length) add(`run again: the result was computed from other inputs (${detail.stale_inputs[0]})`);
+        break;
       default:
         break;
     }

@@ -61,7 +61,7 @@ def image_source(dbm: Database, image_map: dict[str, int]):
 
 
 def add_result(db: Session, session_id: int, doc: dict, *, job_id: int | None = None,
-               session_sha256: str, text: str | None = None) -> m.Result:
+               session_sha256: str, text: str | None = None, inputs_digest: str | None = None) -> m.Result:
     """Insert a computed ``chaincal-result/1`` document of a session with its list figures.
 
     Parameters
@@ -69,11 +69,12 @@ def add_result(db: Session, session_id: int, doc: dict, *, job_id: int | None = 
     doc : the result document; ``text`` its JSON (``json.dumps(doc)`` when not given).
     job_id : the job it came from (unique: a job yields one result).
     session_sha256 : SHA-256 of the session.json it was computed from.
+    inputs_digest : digest of the inputs it was computed from (:func:`.staleness.inputs_digest`).
     """
     text = json.dumps(doc, allow_nan=False) if text is None else text
     sw = doc.get("software") or {}
     row = m.Result(session_id=session_id, job_id=job_id, session_sha256=session_sha256,
-                   inputs=doc.get("inputs") or {}, software_name=sw.get("name", "chaincal"),
+                   inputs=doc.get("inputs") or {}, inputs_digest=inputs_digest, software_name=sw.get("name", "chaincal"),
                    software_version=str(sw.get("version", "")), H_ccs_rcs=doc["H_ccs_rcs"],
                    document=text, figures=stored_figures(doc))
     db.add(row)

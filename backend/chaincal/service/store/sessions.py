@@ -13,6 +13,7 @@ from .. import schemas as s
 from ..db import Database
 from ..errors import Conflict, Invalid
 from .common import camera_row, ensure_editable, get_or_404, is_finalised, load_session, load_session_for_write, plate_row, robot_row, to_mm
+from .staleness import result_changes
 
 
 
@@ -156,6 +157,12 @@ def finalise_session(dbm: Database, session_id: int, body: s.FinaliseIn) -> None
             if res is None:
                 raise Conflict(f"session {session_id} has no result yet; run it first "
                                f"(POST /api/sessions/{session_id}/run)", field="session_id")
+        changes = result_changes(db, sess, res)
+        if changes:
+            raise Conflict(f"result {res.id} was computed from other inputs than the session's now ("
+                           + "; ".join(changes[:6]) + ("; ..." if len(changes) > 6 else "")
+                           + "); run the calibration again and finalise the new result",
+                           field="result_id", result_id=res.id, changes=changes)
         reason = visible_text(body.override_reason)
         bad = failing_checks(res.document)
         if bad and reason is None:
