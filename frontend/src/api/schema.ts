@@ -3236,6 +3236,16 @@ export interface components {
             created_by: string | null;
             /** Id */
             id: number;
+            /**
+             * Issuer Token Id
+             * @description the token that issued this one (revoked with it)
+             */
+            issuer_token_id?: number | null;
+            /**
+             * Issuer User Id
+             * @description the account at the root of the chain that issued the token (it is revoked with that account); none: the site (CLI)
+             */
+            issuer_user_id?: number | null;
             /** Last Used At */
             last_used_at: string | null;
             /** Name */
@@ -3266,6 +3276,16 @@ export interface components {
             created_by: string | null;
             /** Id */
             id: number;
+            /**
+             * Issuer Token Id
+             * @description the token that issued this one (revoked with it)
+             */
+            issuer_token_id?: number | null;
+            /**
+             * Issuer User Id
+             * @description the account at the root of the chain that issued the token (it is revoked with that account); none: the site (CLI)
+             */
+            issuer_user_id?: number | null;
             /** Last Used At */
             last_used_at: string | null;
             /** Name */
@@ -3755,6 +3775,15 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["ErrorBody"] | components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description Too Many Requests */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
                 };
             };
             /** @description The store cannot be written (disk full, read-only) */
