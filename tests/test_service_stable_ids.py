@@ -173,3 +173,23 @@ def test_finalising_a_result_of_other_inputs_is_refused(client, bundle):
     assert client.get(f"/api/sessions/{sid}").json()["stale_inputs"] == []
     r = client.post(f"/api/sessions/{sid}/finalise", json={"note": "ok", "override_reason": "test data"})
     assert r.status_code == 200, r.text
+
+
+def test_reusing_an_object_with_the_same_camera_from_another_source_runs(client, bundle):
+    """A new calibration reusing an object, with cameras of the same model, size, K and
+    distortion but another ``source``, is complete (only what matters is compared); a camera of
+    other intrinsics under the object's camera name is still named."""
+    d = client.get(f"/api/sessions/{_import(client, bundle)}").json()
+    cams = {k: {**c["spec"], "source": "typed again on the tablet"} for k, c in d["cameras"].items()}
+    body = {"name": "reuse", "robot": {"reflector_rcs": d["robot_detail"]["reflector_rcs"]},
+            "object_id": d["object_id"], "cameras": cams}
+    r = client.post("/api/sessions", json=body)
+    assert r.status_code == 201, r.text
+    missing = [m["field"] for m in r.json()["completeness"]["missing"]]
+    assert not [f for f in missing if f.startswith("cameras.")], missing
+    other = {**cams["aux"], "K": [[cams["aux"]["K"][0][0] + 5, 0, cams["aux"]["K"][0][2]],
+                                  cams["aux"]["K"][1], cams["aux"]["K"][2]]}
+    r = client.post("/api/sessions", json={**body, "cameras": {**cams, "aux": other}})
+    assert r.status_code == 201
+    missing = [m for m in r.json()["completeness"]["missing"] if m["field"] == "cameras.aux"]
+    assert missing and "rename one of them" in missing[0]["message"]

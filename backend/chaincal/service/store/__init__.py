@@ -29,6 +29,7 @@ from .common import (  # noqa: F401
     object_plates,
     plate_row,
     robot_row,
+    same_camera,
     session_cameras,
     store_image,
     stored_item,

@@ -11,7 +11,7 @@ from ...errors import BundleError
 from .. import models as m
 from .. import schemas as s
 from ..errors import Conflict
-from .common import latest_by_name
+from .common import latest_by_name, same_camera
 
 
 
@@ -38,7 +38,7 @@ def assemble_bundle(sess: m.CalibrationSession) -> tuple[dict, dict[str, int], l
         cams[c.key] = dict(c.camera.spec)
     for c in sess.cameras:
         spec = dict(c.camera.spec)
-        if c.key in cams and cams[c.key] != spec:
+        if c.key in cams and not same_camera(cams[c.key], spec):
             miss(f"cameras.{c.key}", f"camera {c.key!r} of the session differs from the calibration "
                                      "object's camera of that name; rename one of them")
         cams.setdefault(c.key, spec)

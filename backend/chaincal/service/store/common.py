@@ -122,6 +122,19 @@ def store_image_file(db: Session, info: ImageInfo, path) -> tuple[int, bool]:
     return image_id, True
 
 
+def same_camera(a: dict, b: dict) -> bool:
+    """Two stored camera specifications describe the same camera: model, size, K and distortion
+    (missing trailing distortion coefficients count as 0); where the intrinsics came from
+    (``source``) does not matter."""
+    def key(c: dict):
+        dist = [float(x) for x in c.get("dist") or []]
+        while dist and dist[-1] == 0.0:
+            dist.pop()
+        return (c.get("model", "opencv"), int(c["width"]), int(c["height"]),
+                [[float(x) for x in row] for row in c["K"]], dist)
+    return key(a) == key(b)
+
+
 def camera_row(db: Session, name: str, spec: CameraSpec) -> m.Camera:
     """The camera row with this name and intrinsics (created if new)."""
     doc = spec.model_dump(mode="json")

@@ -12,7 +12,7 @@ from .. import models as m
 from .. import schemas as s
 from ..db import Database
 from ..errors import Conflict, Invalid
-from .common import camera_row, ensure_editable, get_or_404, is_finalised, load_session, load_session_for_write, plate_row, robot_row, to_mm
+from .common import camera_row, ensure_editable, get_or_404, is_finalised, load_session, load_session_for_write, plate_row, robot_row, same_camera, to_mm
 from .staleness import result_changes
 
 
@@ -66,7 +66,7 @@ def add_camera(dbm: Database, session_id: int, key: str, spec: s.CameraSpec | s.
         cam = (get_or_404(db, m.Camera, spec.camera_id, "camera_id", "camera")
                if isinstance(spec, s.CameraRef) else camera_row(db, key, spec))
         for oc in sess.object.cameras:
-            if oc.key == key and oc.camera_id != cam.id:
+            if oc.key == key and oc.camera_id != cam.id and not same_camera(oc.camera.spec, cam.spec):
                 raise Conflict(f"camera {key!r} is used by the calibration object with other "
                                "intrinsics; give the new camera another name", field="key")
         for sc in sess.cameras:
