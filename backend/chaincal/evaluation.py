@@ -11,7 +11,7 @@ import numpy as np
 
 from .bundle import Bundle
 from .errors import ConsistencyError, GeometryError
-from .geometry import (CameraModel, inv_H, mean_rotation, point_to_line_distance, pose_difference,
+from .geometry import (CameraModel, inv_H, mean_rotation, point_to_line_distance, pose_differences,
                        rotation_angle_deg, transform_points)
 from .robot import HeadingAlignment, align_heading, robot_pose
 
@@ -45,10 +45,9 @@ def precision(Hs: Sequence[np.ndarray], names: Sequence[str] | None = None) -> d
     d_t = np.linalg.norm(dev, axis=1)
     d_r = np.array([rotation_angle_deg(R_mean, H[:3, :3]) for H in Hs])
     pair_t, pair_r = 0.0, 0.0
-    for i in range(n):
-        for j in range(i + 1, n):
-            dt, dr = pose_difference(Hs[i], Hs[j])
-            pair_t, pair_r = max(pair_t, dt), max(pair_r, dr)
+    for i in range(n - 1):  # each calibration against the later ones at once: O(n) calls
+        dt, dr = pose_differences(Hs[i], Hs[i + 1:])
+        pair_t, pair_r = max(pair_t, float(dt.max())), max(pair_r, float(dr.max()))
     return {
         "n": n,
         "rms_translation_mm": float(np.sqrt(np.mean(d_t**2))),

@@ -117,6 +117,17 @@ def pose_difference(H_a: np.ndarray, H_b: np.ndarray) -> tuple[float, float]:
     )
 
 
+def pose_differences(H_a: np.ndarray, Hs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pose_difference` of one pose (4, 4) against each of poses (N, 4, 4): translation
+    distances [mm] (N,) and rotation angles [deg] (N,)."""
+    from scipy.spatial.transform import Rotation
+
+    Hs = np.asarray(Hs, float).reshape(-1, 4, 4)
+    dt = np.linalg.norm(Hs[:, :3, 3] - H_a[:3, 3], axis=1)
+    R = np.einsum("ji,njk->nik", H_a[:3, :3], Hs[:, :3, :3])  # R_a.T @ R_b for each b
+    return dt, np.degrees(Rotation.from_matrix(R).magnitude())
+
+
 # --------------------------------------------------------------------------------------------
 # Rigid point-set registration
 # --------------------------------------------------------------------------------------------
