@@ -77,6 +77,12 @@ for (const vp of VIEWPORTS) {
     assert.equal(await tid('chain-graph-link-0').getAttribute('data-status'), 'weak');
     assert.equal(await tid('chain-graph-link-0').getAttribute('data-count'), '3');
     assert.equal(await tid('step-chain').getAttribute('data-done'), 'true');
+    // The next step opens at its top, not at this step's scroll position.
+    await page.evaluate(() => window.scrollTo(0, document.body.scrollHeight));
+    assert.ok(await page.evaluate(() => window.scrollY) > 200);
+    await tid('nav-next').click();
+    await tid('screen-nests').waitFor();
+    await page.waitForFunction(() => window.scrollY === 0);
     // The run goes on without it and names it in a warning.
     await tid('step-capture').click();
     await tid('screen-capture').waitFor();

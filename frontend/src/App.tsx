@@ -1,3 +1,4 @@
+import { useEffect } from 'react';
 import { navigate, useRoute } from './route';
 import { WizardProvider, useWizard } from './state/context';
 import { trueStepStatus } from './state/truth';
@@ -130,6 +131,10 @@ function StepNav() {
 
 function Wizard() {
   const { state, loading, loadError } = useWizard();
+  // A step change shows the new step from its top (not at the old step's scroll position).
+  useEffect(() => {
+    window.scrollTo(0, 0);
+  }, [state.step]);
   return (
     <>
       <Stepper />
