@@ -2,6 +2,9 @@
 import { defineConfig } from 'vite';
 import react from '@vitejs/plugin-react';
 import { fileURLToPath } from 'node:url';
+import { readFileSync } from 'node:fs';
+import { createRequire } from 'node:module';
+import type { Plugin } from 'vite';
 
 const here = fileURLToPath(new URL('.', import.meta.url));
 // The service (chaincal serve) serves the built wizard from backend/chaincal/static at "/".
@@ -9,10 +12,25 @@ const here = fileURLToPath(new URL('.', import.meta.url));
 // with the wizard's own Origin rewritten to the service's (docs/wizard.md, development).
 const api = process.env.CHAINCAL_API ?? 'http://127.0.0.1:8000';
 
+/** Swagger UI's files from the swagger-ui-dist package into the build (swagger/), so the service's
+ * /docs page works offline (no CDN); frontend/public/swagger/init.js starts it. */
+function swaggerUi(): Plugin {
+  const dist = createRequire(import.meta.url).resolve('swagger-ui-dist/package.json').replace(/package\.json$/, '');
+  return {
+    name: 'chaincal-swagger-ui',
+    apply: 'build',
+    generateBundle() {
+      for (const f of ['swagger-ui-bundle.js', 'swagger-ui.css']) {
+        this.emitFile({ type: 'asset', fileName: `swagger/${f}`, source: readFileSync(dist + f) });
+      }
+    },
+  };
+}
+
 export default defineConfig({
   root: here,
   base: '/',
-  plugins: [react()],
+  plugins: [react(), swaggerUi()],
   build: {
     outDir: fileURLToPath(new URL('../backend/chaincal/static', import.meta.url)),
     emptyOutDir: true,

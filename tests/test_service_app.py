@@ -31,6 +31,34 @@ def test_spa_is_served_with_fallback(tmp_path):
         assert c.get("/api/health").json()["status"] == "ok"
 
 
+def test_api_docs_are_served_from_the_build_without_a_cdn(tmp_path):
+    """/docs loads Swagger UI from the build (the swagger-ui-dist package, copied by the Vite
+    build into swagger/), so it works offline; without a build it falls back to FastAPI's page."""
+    import re
+
+    from chaincal.service.app import STATIC_DIR, create_app
+    from chaincal.service.settings import Settings
+
+    if not (STATIC_DIR / "swagger" / "swagger-ui-bundle.js").is_file():
+        pytest.fail("the front end is not built (npm run build): backend/chaincal/static/swagger/ is missing")
+    app = create_app(Settings(data_dir=tmp_path / "data"), workers=0)
+    with TestClient(app) as c:
+        page = c.get("/docs")
+        assert page.status_code == 200
+        srcs = re.findall(r'(?:src|href)="([^"]+)"', page.text)
+        assert srcs and all(u.startswith("/swagger/") for u in srcs), srcs
+        assert "<script>" not in page.text  # no inline script: the CSP's script-src 'self' holds
+        for u in srcs:
+            r = c.get(u)
+            assert r.status_code == 200 and len(r.content) > 100, u
+        assert "SwaggerUIBundle" in c.get("/swagger/swagger-ui-bundle.js").text
+        assert "/openapi.json" in c.get("/swagger/init.js").text
+        assert c.get("/openapi.json").json()["info"]["title"] == "chaincal"
+    app = create_app(Settings(data_dir=tmp_path / "data2"), workers=0, static_dir=tmp_path / "none")
+    with TestClient(app) as c:
+        assert "swagger-ui" in c.get("/docs").text  # FastAPI's own page (CDN) without a build
+
+
 def test_plain_page_without_front_end(tmp_path):
     from chaincal.service.app import create_app
     from chaincal.service.settings import Settings
@@ -48,6 +76,7 @@ def test_demo_fills_an_empty_store_with_computed_sessions(tmp_path):
             sessions = c.get("/api/sessions").json()
             assert sorted(s["name"].split(" seed")[0] for s in sessions) == ["Scene A"] * 2 + ["Scene B"] * 2
             assert {s["state"] for s in sessions} == {"computed"}
+            assert {s["robot"]["name"] for s in sessions} == {"AMR demo"}  # one robot, by its name
             # the demo takes seeds whose results pass every check (small images can cost corners)
             assert [(s["figures"]["n_checks_failed"], s["figures"]["n_checks_warned"]) for s in sessions] == [(0, 0)] * 4
             for s in sessions:

@@ -40,7 +40,9 @@ export async function startService({ demo = false, env = {} } = {}) {
   proc.stdout.on('data', (b) => { log += b; });
   proc.stderr.on('data', (b) => { log += b; });
   const base = `http://127.0.0.1:${port}`;
-  const deadline = Date.now() + 120_000;
+  // CHAINCAL_E2E_START_SECONDS: more time on a loaded machine (the demo computes four sessions first)
+  const startSeconds = Number(process.env.CHAINCAL_E2E_START_SECONDS ?? 120);
+  const deadline = Date.now() + startSeconds * 1000;
   for (;;) {
     if (proc.exitCode !== null) throw new Error(`the service exited (${proc.exitCode}):\n${log}`);
     try {
@@ -49,7 +51,7 @@ export async function startService({ demo = false, env = {} } = {}) {
     } catch { /* not up yet */ }
     if (Date.now() > deadline) {
       proc.kill('SIGKILL');
-      throw new Error(`the service did not start within 120 s:\n${log}`);
+      throw new Error(`the service did not start within ${startSeconds} s (CHAINCAL_E2E_START_SECONDS):\n${log}`);
     }
     await new Promise((r) => setTimeout(r, 250));
   }

@@ -399,3 +399,102 @@ test('print scale of the plates: a row per plate, each estimate within 3 shown Ï
     await tablet.close();
   }
 });
+
+/** The robot history of the demo's robot, the numbers checked against each session's own result
+ * (drift = t - t of the first calibration; sigma = its solution_sigma). */
+async function historyOfDemoRobot() {
+  const rows = await api('/api/sessions');
+  const robot = rows[0].robot;
+  assert.equal(robot.name, 'AMR demo', 'the demo names its one robot');
+  assert.ok(rows.every((r) => r.robot.name === 'AMR demo' || r.robot.name !== robot.name));
+  const h = await api(`/api/robots/${robot.id}/history`);
+  const demo = rows.filter((r) => r.robot.name === 'AMR demo' && r.latest_result_id !== null);
+  assert.equal(h.entries.length, demo.length, 'every computed demo session of the robot is in its history');
+  assert.ok(h.entries.length >= 4);
+  const first = await api(`/api/sessions/${h.entries[0].session_id}/result`);
+  for (const e of h.entries) {
+    const r = await api(`/api/sessions/${e.session_id}/result`);
+    for (let i = 0; i < 3; i++) {
+      assert.ok(Math.abs(e.drift_translation_mm[i] - (r.H_ccs_rcs[i][3] - first.H_ccs_rcs[i][3])) < 1e-9);
+      if (r.solution_sigma) assert.ok(Math.abs(e.sigma_translation_mm[i] - r.solution_sigma.translation_mm[i]) < 1e-12);
+    }
+  }
+  return { robot, h };
+}
+
+for (const vp of [{ width: 1024, height: 768 }, { width: 768, height: 1024 }]) {
+  test(`${vp.width}Ã—${vp.height}: the robot history plots the drift of H_ccs_rcs with sigma bands`, { timeout: 120_000 }, async () => {
+    const { robot, h } = await historyOfDemoRobot();
+    const c = await browser.newContext({ viewport: vp, hasTouch: true });
+    const pg = await c.newPage();
+    const errors = [];
+    pg.on('pageerror', (e) => errors.push(e.message));
+    try {
+      // from the sessions list: filter by the robot, then its history
+      await pg.goto(`${svc.base}/#/`);
+      await pg.getByTestId('sessions-table').waitFor();
+      const options = await pg.getByTestId('filter-robot').locator('option').allTextContents();
+      assert.equal(options.filter((o) => o === 'AMR demo').length, 1, 'one entry for the robot, whatever its records');
+      await pg.getByTestId('filter-robot').selectOption({ label: 'AMR demo' });
+      await pg.getByTestId('robot-history-link').tap();
+      await pg.getByTestId('screen-robot-history').waitFor();
+      assert.match(await pg.getByRole('heading', { level: 1 }).textContent(), /AMR demo/);
+      assert.equal(await pg.getByTestId('history-table').locator('tbody tr').count(), h.entries.length);
+      for (const e of h.entries) {
+        assert.equal((await pg.getByTestId(`history-drift-${e.session_id}`).textContent()).trim(), fmt(e.drift_mm, 2));
+      }
+      // the plot: a point per calibration and axis, a sigma band where sigma is known
+      const withSigma = h.entries.filter((e) => e.sigma_translation_mm).length;
+      assert.ok(withSigma >= 1, 'the demo results carry their sigma');
+      for (const a of ['x', 'y', 'z']) {
+        assert.equal(await pg.locator(`[data-testid^="drift-t-pt-${a}-"]`).count(), h.entries.length);
+        assert.equal(await pg.locator(`[data-testid^="drift-t-band-${a}-"]`).count(), withSigma);
+      }
+      // the band is centred on its point and as tall as 2 sigma on the plot's scale
+      const band = await pg.getByTestId('drift-t-band-x-1').boundingBox();
+      const pt = await pg.getByTestId('drift-t-pt-x-1').boundingBox();
+      assert.ok(Math.abs((band.y + band.height / 2) - (pt.y + pt.height / 2)) < 1.5, JSON.stringify({ band, pt }));
+      // it fits the tablet: no sideways scrolling, the plot inside the viewport's width
+      const over = await pg.evaluate(() => document.documentElement.scrollWidth - document.documentElement.clientWidth);
+      assert.ok(over <= 1, `the page is ${over} px wider than the viewport`);
+      const plot = await pg.getByTestId('drift-t').boundingBox();
+      assert.ok(plot.x >= 0 && plot.x + plot.width <= vp.width + 0.5 && plot.width > vp.width * 0.5, JSON.stringify(plot));
+      ensureDir(SCREENSHOTS);
+      await pg.screenshot({ path: join(SCREENSHOTS, `20-robot-history-${vp.width}.png`), fullPage: true });
+      // a calibration opens read-only from its row
+      await pg.getByTestId(`history-open-${h.entries[1].session_id}`).tap();
+      await pg.waitForURL(new RegExp(`#/s/${h.entries[1].session_id}/5\\?view=1$`));
+      assert.equal(robot.name, 'AMR demo');
+      assert.deepEqual(errors, []);
+    } finally {
+      await c.close();
+    }
+  });
+}
+
+test('import of a bundle that names no robot: the wizard asks for its name and the session joins that robot', { timeout: 180_000 }, async () => {
+  const dir = join(tempDir('chaincal-e2e-unnamed-'), 'b');
+  await promisify(execFile)(PYTHON, ['-m', 'chaincal.cli', 'simulate', '--scene', 'A', '--seed', '3', '--scale', '0.2',
+    '--out', dir], { cwd: ROOT });
+  assert.equal(JSON.parse(readFileSync(join(dir, 'session.json'), 'utf8')).robot.name, undefined, 'a bundle without robot.name');
+  const zipPath = join(dir, '..', 'unnamed.zip');
+  await zipBundle(dir, zipPath);
+  const { robot } = await historyOfDemoRobot();
+  const before = (await api(`/api/robots/${robot.id}/history`)).n_sessions;
+  await page.goto(`${svc.base}/#/`);
+  await tid('sessions-table').waitFor();
+  await tid('import-bundle').setInputFiles(zipPath);
+  await tid('import-robot-name').waitFor();
+  await tid('import-robot-name-input').fill('AMR demo');
+  await tid('import-robot-name-ok').tap();
+  await tid('import-msg').waitFor();
+  const msg = await text('import-msg');
+  assert.match(msg, /as session (\d+) \(robot AMR demo\)/);
+  const sid = Number(msg.match(/as session (\d+)/)[1]);
+  const sess = await api(`/api/sessions/${sid}`);
+  assert.equal(sess.robot.name, 'AMR demo');
+  assert.equal((await api(`/api/robots/${robot.id}/history`)).n_sessions, before + 1);
+  const filtered = await api(`/api/sessions?robot_id=${robot.id}`);
+  assert.ok(filtered.some((r) => r.id === sid), 'the robot filter finds the new session');
+  rmSync(join(dir, '..'), { recursive: true, force: true });
+});

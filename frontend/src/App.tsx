@@ -12,6 +12,7 @@ import { EvaluationStep } from './screens/EvaluationStep';
 import { ResultStep } from './screens/ResultStep';
 import { StudiesPage, StudyPage } from './screens/StudiesPage';
 import { PlannerPage } from './screens/PlannerPage';
+import { RobotHistoryPage } from './screens/RobotHistory';
 import { Msg } from './components/ui';
 import { LoginGate, useAuth } from './components/Login';
 import { api } from './api/service';
@@ -29,7 +30,8 @@ export function App() {
         </a>
         <span className="session-name" data-testid="topbar-session">
           {route.page === 'session' ? `Session ${route.id}${route.view ? ' (read-only)' : ''}` : route.page === 'new' ? 'New calibration'
-            : route.page === 'studies' || route.page === 'study' ? 'Studies' : route.page === 'planner' ? 'Planner' : 'Calibrations'}
+            : route.page === 'studies' || route.page === 'study' ? 'Studies' : route.page === 'planner' ? 'Planner'
+            : route.page === 'robot' ? 'Robot history' : 'Calibrations'}
         </span>
         {me?.authenticated && me.via === 'session' && (
           <>
@@ -53,6 +55,7 @@ export function App() {
         {route.page === 'studies' && <StudiesPage />}
         {route.page === 'study' && <StudyPage key={route.id} id={route.id} />}
         {route.page === 'planner' && <PlannerPage />}
+        {route.page === 'robot' && <RobotHistoryPage key={route.id} id={route.id} />}
         {route.page === 'new' && (
           <WizardProvider key="new" sessionId={null} step={0} view={false}>
             <Wizard />

@@ -5,7 +5,8 @@
  *   #/s/{id}/{step}?view=1  read-only review of a session
  *   #/studies               studies: list and create
  *   #/studies/{id}          one study: precision and accuracy tables, scatters
- *   #/planner               the chain-design planner */
+ *   #/planner               the chain-design planner
+ *   #/robots/{id}           one robot's history: its calibrations and the drift of H_ccs_rcs */
 import { useEffect, useState } from 'react';
 import type { StepIndex } from './state/wizard';
 
@@ -15,7 +16,8 @@ export type Route =
   | { page: 'session'; id: string; step: StepIndex; view: boolean }
   | { page: 'studies' }
   | { page: 'study'; id: string }
-  | { page: 'planner' };
+  | { page: 'planner' }
+  | { page: 'robot'; id: string };
 
 export function parseRoute(hash: string): Route {
   const h = hash.replace(/^#/, '');
@@ -24,6 +26,7 @@ export function parseRoute(hash: string): Route {
   if (parts[0] === 'new') return { page: 'new' };
   if (parts[0] === 'studies') return parts[1] ? { page: 'study', id: decodeURIComponent(parts[1]) } : { page: 'studies' };
   if (parts[0] === 'planner') return { page: 'planner' };
+  if (parts[0] === 'robots' && parts[1]) return { page: 'robot', id: decodeURIComponent(parts[1]) };
   if (parts[0] === 's' && parts[1]) {
     const n = Number(parts[2] ?? 0);
     const step = (Number.isInteger(n) && n >= 0 && n <= 5 ? n : 0) as StepIndex;
@@ -38,6 +41,7 @@ export function routeHash(r: Route): string {
   if (r.page === 'studies') return '#/studies';
   if (r.page === 'study') return `#/studies/${encodeURIComponent(r.id)}`;
   if (r.page === 'planner') return '#/planner';
+  if (r.page === 'robot') return `#/robots/${encodeURIComponent(r.id)}`;
   return `#/s/${encodeURIComponent(r.id)}/${r.step}${r.view ? '?view=1' : ''}`;
 }
 

@@ -230,6 +230,7 @@ def create_app(settings: Settings | None = None, *, workers: int | None = None,
                      "with their poses, add evaluation shots, run, fetch results. Refusals are 4xx "
                      "JSON bodies `{\"detail\": {\"message\", \"field\", ...}}`. See docs/service.md."),
         lifespan=lifespan,
+        docs_url=None,  # /docs below: Swagger UI from the build, no CDN
         # who is asking, CSRF, role (service/auth.py); text that cannot be stored (textcheck.py)
         dependencies=[Depends(auth.guard), Depends(refuse_lone_surrogates)],
     )
@@ -335,9 +336,27 @@ def create_app(settings: Settings | None = None, *, workers: int | None = None,
     return app
 
 
+SWAGGER_PAGE = """<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>chaincal API</title>
+<link rel="stylesheet" href="/swagger/swagger-ui.css"></head>
+<body><div id="swagger-ui"></div>
+<script src="/swagger/swagger-ui-bundle.js"></script>
+<script src="/swagger/init.js"></script></body></html>
+"""
+
+
 def _mount_front_end(app: FastAPI, static: Path) -> None:
-    """Serve the built single-page front end: files as they are, any other path -> index.html."""
+    """Serve the built single-page front end: files as they are, any other path -> index.html;
+    ``/docs``: Swagger UI from the build's ``swagger/`` (FastAPI's CDN page without a build)."""
     index = static / "index.html"
+
+    @app.get("/docs", include_in_schema=False)
+    async def _swagger_ui():
+        if (static / "swagger" / "swagger-ui-bundle.js").is_file():
+            return HTMLResponse(SWAGGER_PAGE, headers={"Cache-Control": "no-cache"})
+        from fastapi.openapi.docs import get_swagger_ui_html
+
+        return get_swagger_ui_html(openapi_url="/openapi.json", title="chaincal API")
 
     @app.get("/{path:path}", include_in_schema=False)
     async def _front_end(path: str):

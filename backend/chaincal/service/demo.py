@@ -21,6 +21,8 @@ log = logging.getLogger("chaincal.demo")
 
 DEMO_SCENES = (("A", 1), ("A", 5), ("B", 2), ("B", 4))  # each passes every check at scale 0.25
 DEMO_ROBOT_SEED = 7
+#: the demo's one robot (every demo bundle is the same robot: DEMO_ROBOT_SEED)
+DEMO_ROBOT_NAME = "AMR demo"
 
 
 def _unfit(folder: Path) -> tuple[bool, str | None]:
@@ -85,7 +87,7 @@ def fill_demo(dbm: Database, scale: float = 0.25, captures: int = 3, shots: int 
         seed, out = _pick_bundle(root, scene, first_seed, used, echo,
                                  dict(scale=scale, captures=captures, shots=shots, robot_seed=DEMO_ROBOT_SEED))
         used.add((scene, seed))
-        imported = import_bundle(dbm, load_bundle(out))
+        imported = import_bundle(dbm, load_bundle(out), robot_name=DEMO_ROBOT_NAME)
         scenes.append(scene)
         job, _ = enqueue_run(dbm, imported.session_id)
         echo(f"demo: Scene {scene} imported as session {imported.session_id}; job {job.id} queued")

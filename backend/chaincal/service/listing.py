@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 
-from sqlalchemy import Select, case, func, select
+from sqlalchemy import Select, case, func, or_, select
 from sqlalchemy.orm import Session, aliased
 
 from . import models as m
@@ -67,8 +67,10 @@ def filtered(q: Select, state_expr, *, robot_id: int | None = None, robot: str |
              state: str | None = None, created_after=None, created_before=None,
              before_id: int | None = None) -> Select:
     """``q`` with the list's filters as SQL clauses (times naive UTC)."""
-    if robot_id is not None:
-        q = q.where(S.robot_id == robot_id)
+    if robot_id is not None:  # the robot with every row of its name (a robot is known by its name)
+        r1, r2 = aliased(m.Robot), aliased(m.Robot)  # not correlated with the list's own robot join
+        named = select(r1.name).where(r1.id == robot_id).scalar_subquery()
+        q = q.where(or_(S.robot_id == robot_id, S.robot_id.in_(select(r2.id).where(r2.name == named))))
     if robot:
         q = q.where(m.Robot.name.contains(robot, autoescape=True))  # % and _ literal
     if created_after is not None:

@@ -545,10 +545,43 @@ class SessionDetail(SessionSummary):
     jobs: list[JobOut]
 
 
+class RobotHistoryEntry(Out):
+    """One calibration of a robot: its result's H_ccs_rcs and the drift against the first one."""
+
+    session_id: int
+    session_name: str | None
+    session_created_at: UTCDateTime
+    result_id: int
+    computed_at: UTCDateTime
+    finalised: bool = Field(description="the session's finalised result (else its newest)")
+    translation_mm: Vec3 = Field(description="translation of H_ccs_rcs [mm] (RCS origin in CCS)")
+    rotation_vector_deg: Vec3 = Field(description="rotation vector of H_ccs_rcs [deg]")
+    sigma_translation_mm: Vec3 | None = Field(None, description="1-sigma per CCS axis [mm]; null when unknown")
+    sigma_rotation_deg: Vec3 | None = Field(None, description="1-sigma per CCS axis [deg]; null when unknown")
+    drift_translation_mm: Vec3 = Field(description="t - t_ref per CCS axis [mm]")
+    drift_mm: float = Field(description="|t - t_ref| [mm]")
+    drift_rotation_deg: Vec3 = Field(description="rotation vector of R_ref^T R [deg]")
+    drift_angle_deg: float = Field(description="rotation angle of R_ref^T R [deg]")
+    moved: bool | None = Field(None, description="a translation axis differs from the reference by "
+                               "more than 3 sigma of the difference; null for the reference or "
+                               "when a sigma is unknown")
+
+
+class RobotHistory(Out):
+    """The calibrations of one robot over time (robot rows of the same name are one robot)."""
+
+    robot: RobotRef
+    robot_ids: list[int] = Field(description="the robot rows merged (same name)")
+    n_sessions: int = Field(description="sessions of the robot, with or without a result")
+    reference_session_id: int | None = Field(None, description="the first calibration, the drift's reference")
+    entries: list[RobotHistoryEntry]
+
+
 class BundleImported(Out):
     session_id: int
     object_id: int
     robot_id: int
+    robot_name: str | None = Field(None, description="the robot's name or serial (null: unnamed)")
     images: int = Field(description="Images in the bundle")
     new_images: int = Field(description="Images not stored before (the rest were deduplicated)")
 

@@ -598,6 +598,23 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/robots/{robot_id}/history": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /** The robot's calibrations over time: H_ccs_rcs, its sigma, the drift against the first (robot rows of the same name are one robot) */
+        get: operations["get_robot_history_api_robots__robot_id__history_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/robots/{robot_id}/target": {
         parameters: {
             query?: never;
@@ -1416,6 +1433,17 @@ export interface components {
              * @description zip of a bundle folder
              */
             file: string;
+            /**
+             * Require Robot Name
+             * @description refuse (422, field robot_name) a bundle that names no robot when robot_name is not given (the wizard asks then)
+             * @default false
+             */
+            require_robot_name: boolean;
+            /**
+             * Robot Name
+             * @description name or serial of the robot, when the bundle names none (robot.name); the robot's sessions are merged by it
+             */
+            robot_name?: string | null;
         };
         /** Body_import_camera_api_imports_camera_post */
         Body_import_camera_api_imports_camera_post: {
@@ -1468,6 +1496,11 @@ export interface components {
             object_id: number;
             /** Robot Id */
             robot_id: number;
+            /**
+             * Robot Name
+             * @description the robot's name or serial (null: unnamed)
+             */
+            robot_name?: string | null;
             /** Session Id */
             session_id: number;
         };
@@ -2800,6 +2833,102 @@ export interface components {
             software_name: string;
             /** Software Version */
             software_version: string;
+        };
+        /**
+         * RobotHistory
+         * @description The calibrations of one robot over time (robot rows of the same name are one robot).
+         */
+        RobotHistory: {
+            /** Entries */
+            entries: components["schemas"]["RobotHistoryEntry"][];
+            /**
+             * N Sessions
+             * @description sessions of the robot, with or without a result
+             */
+            n_sessions: number;
+            /**
+             * Reference Session Id
+             * @description the first calibration, the drift's reference
+             */
+            reference_session_id?: number | null;
+            robot: components["schemas"]["RobotRef"];
+            /**
+             * Robot Ids
+             * @description the robot rows merged (same name)
+             */
+            robot_ids: number[];
+        };
+        /**
+         * RobotHistoryEntry
+         * @description One calibration of a robot: its result's H_ccs_rcs and the drift against the first one.
+         */
+        RobotHistoryEntry: {
+            /**
+             * Computed At
+             * Format: date-time
+             */
+            computed_at: string;
+            /**
+             * Drift Angle Deg
+             * @description rotation angle of R_ref^T R [deg]
+             */
+            drift_angle_deg: number;
+            /**
+             * Drift Mm
+             * @description |t - t_ref| [mm]
+             */
+            drift_mm: number;
+            /**
+             * Drift Rotation Deg
+             * @description rotation vector of R_ref^T R [deg]
+             */
+            drift_rotation_deg: number[];
+            /**
+             * Drift Translation Mm
+             * @description t - t_ref per CCS axis [mm]
+             */
+            drift_translation_mm: number[];
+            /**
+             * Finalised
+             * @description the session's finalised result (else its newest)
+             */
+            finalised: boolean;
+            /**
+             * Moved
+             * @description a translation axis differs from the reference by more than 3 sigma of the difference; null for the reference or when a sigma is unknown
+             */
+            moved?: boolean | null;
+            /** Result Id */
+            result_id: number;
+            /**
+             * Rotation Vector Deg
+             * @description rotation vector of H_ccs_rcs [deg]
+             */
+            rotation_vector_deg: number[];
+            /**
+             * Session Created At
+             * Format: date-time
+             */
+            session_created_at: string;
+            /** Session Id */
+            session_id: number;
+            /** Session Name */
+            session_name: string | null;
+            /**
+             * Sigma Rotation Deg
+             * @description 1-sigma per CCS axis [deg]; null when unknown
+             */
+            sigma_rotation_deg?: number[] | null;
+            /**
+             * Sigma Translation Mm
+             * @description 1-sigma per CCS axis [mm]; null when unknown
+             */
+            sigma_translation_mm?: number[] | null;
+            /**
+             * Translation Mm
+             * @description translation of H_ccs_rcs [mm] (RCS origin in CCS)
+             */
+            translation_mm: number[];
         };
         /** RobotIn */
         RobotIn: {
@@ -6284,6 +6413,73 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["RobotOut"];
+                };
+            };
+            /** @description No valid credentials (log in, or send a bearer token) */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Role not allowed, CSRF token missing or wrong, or a cross-site request */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"] | components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description The store cannot be written (disk full, read-only) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    get_robot_history_api_robots__robot_id__history_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                robot_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RobotHistory"];
                 };
             };
             /** @description No valid credentials (log in, or send a bearer token) */

@@ -20,6 +20,9 @@ export type CameraOut = S['CameraOut'];
 export type ObjectSummary = S['ObjectSummary'];
 export type PoseIn = S['PoseIn'];
 export type ObjectOut = S['ObjectOut'];
+export type RobotHistory = S['RobotHistory'];
+export type RobotHistoryEntry = S['RobotHistoryEntry'];
+export type BundleImported = S['BundleImported'];
 
 const enc = encodeURIComponent;
 
@@ -58,6 +61,7 @@ export const api = {
   getSession: (id: string | number) => request<SessionDetail>(`/api/sessions/${enc(String(id))}`),
   createSession: (body: SessionCreate) => request<SessionDetail>('/api/sessions', { json: body }),
   listRobots: () => request<RobotOut[]>('/api/robots'),
+  robotHistory: (id: string | number) => request<RobotHistory>(`/api/robots/${enc(String(id))}/history`),
   listCameras: () => request<CameraOut[]>('/api/cameras'),
   listObjects: () => request<ObjectSummary[]>('/api/objects'),
 
@@ -123,9 +127,13 @@ export const api = {
   run: (sessionId: string | number) => request<JobCreated>(`/api/sessions/${enc(String(sessionId))}/run`, { method: 'POST' }),
   job: (jobId: string | number) => request<JobOut>(`/api/jobs/${enc(String(jobId))}`),
   result: (sessionId: string | number) => request<Record<string, unknown>>(resultUrl(sessionId)),
-  importBundle: (file: File | Blob) => {
+  /** Import a bundle zip; robotName names the robot when the bundle names none. With
+   * requireRobotName a bundle naming no robot is refused (422, field robot_name) so the wizard asks. */
+  importBundle: (file: File | Blob, opts: { robotName?: string; requireRobotName?: boolean } = {}) => {
     const form = new FormData();
     form.append('file', file, (file as File).name ?? 'bundle.zip');
-    return request<{ session_id: number }>('/api/bundles', { form });
+    if (opts.robotName) form.append('robot_name', opts.robotName);
+    if (opts.requireRobotName) form.append('require_robot_name', 'true');
+    return request<BundleImported>('/api/bundles', { form });
   },
 };

@@ -36,6 +36,32 @@ export function SessionsList() {
   const [error, setError] = useState<string | null>(null);
   const [importMsg, setImportMsg] = useState<{ kind: 'ok' | 'error'; text: string } | null>(null);
   const [busy, setBusy] = useState(false);
+  // a bundle that names no robot waits here until the operator gives its name or serial
+  const [pending, setPending] = useState<File | null>(null);
+  const [robotName, setRobotName] = useState('');
+
+  const doImport = async (f: File, name?: string) => {
+    setImportMsg(null);
+    setBusy(true);
+    try {
+      const r = await api.importBundle(f, { robotName: name, requireRobotName: true });
+      setPending(null);
+      setRobotName('');
+      setImportMsg({ kind: 'ok', text: `Imported ${f.name} as session ${r.session_id} (robot ${r.robot_name ?? r.robot_id}).` });
+      const p = await fetchPage(query);
+      setRows(p.rows);
+      setMore(p.more);
+      api.listRobots().then(setRobots).catch(() => undefined);
+    } catch (e) {
+      if (e instanceof ApiError && e.field === 'robot_name' && !name) {
+        setPending(f); // ask for the robot's name, then import again
+      } else {
+        setImportMsg({ kind: 'error', text: e instanceof ApiError ? e.message : String(e) });
+      }
+    } finally {
+      setBusy(false);
+    }
+  };
 
   useEffect(() => {
     api.listRobots().then(setRobots).catch(() => setRobots([]));
@@ -87,8 +113,9 @@ export function SessionsList() {
             <span className="lbl">Robot</span>
             <select value={robotId} data-testid="filter-robot" onChange={(e) => setRobotId(e.target.value)}>
               <option value="">All robots</option>
-              {robots.map((r) => <option key={r.id} value={r.id}>{r.name ?? `robot ${r.id}`}</option>)}
+              {distinctRobots(robots).map((r) => <option key={r.id} value={r.id}>{r.name ?? `robot ${r.id}`}</option>)}
             </select>
+            {robotId && <a className="btn small" href={`#/robots/${robotId}`} data-testid="robot-history-link">History of this robot</a>}
           </label>
           <label className="field">
             <span className="lbl">State</span>
@@ -117,26 +144,24 @@ export function SessionsList() {
               accept=".zip,application/zip"
               testid="import-bundle"
               disabled={busy}
-              onFiles={async ([f]) => {
-                setImportMsg(null);
-                setBusy(true);
-                try {
-                  const r = await api.importBundle(f);
-                  setImportMsg({ kind: 'ok', text: `Imported ${f.name} as session ${r.session_id}.` });
-                  const p = await fetchPage(query);
-                  setRows(p.rows);
-                  setMore(p.more);
-                } catch (e) {
-                  setImportMsg({ kind: 'error', text: e instanceof ApiError ? e.message : String(e) });
-                } finally {
-                  setBusy(false);
-                }
-              }}
+              onFiles={([f]) => doImport(f)}
             />
             <a className="btn primary" href="#/new" data-testid="start-new">New calibration</a>
           </>
         }
       >
+        {pending && (
+          <form className="robot-name-ask" data-testid="import-robot-name" onSubmit={(e) => { e.preventDefault(); if (robotName.trim()) void doImport(pending, robotName.trim()); }}>
+            <Msg kind="info">{pending.name} names no robot. Give the robot's name or serial, so that its calibrations are kept together.</Msg>
+            <label className="field">
+              <span className="lbl">Robot name or serial</span>
+              <input value={robotName} data-testid="import-robot-name-input" list="known-robots" maxLength={200} onChange={(e) => setRobotName(e.target.value)} autoFocus />
+              <datalist id="known-robots">{distinctRobots(robots).filter((r) => r.name).map((r) => <option key={r.id} value={r.name ?? ''} />)}</datalist>
+            </label>
+            <button type="submit" className="btn primary" data-testid="import-robot-name-ok" disabled={busy || !robotName.trim()}>Import</button>{' '}
+            <button type="button" className="btn" data-testid="import-robot-name-cancel" onClick={() => { setPending(null); setRobotName(''); }}>Cancel</button>
+          </form>
+        )}
         {importMsg && <Msg kind={importMsg.kind} testid="import-msg">{importMsg.text}</Msg>}
         {rows === null && !error && <p className="muted">Loading…</p>}
         {rows && rows.length === 0 && <p className="muted" data-testid="sessions-empty">No sessions match.</p>}
@@ -153,7 +178,7 @@ export function SessionsList() {
                       <strong>{r.id}</strong> {r.name ?? ''}
                       {r.revision > 1 && <span className="hint"> rev. {r.revision}</span>}
                     </td>
-                    <td>{r.robot.name ?? `robot ${r.robot.id}`}</td>
+                    <td><a href={`#/robots/${r.robot.id}`} data-testid={`robot-link-${r.id}`}>{r.robot.name ?? `robot ${r.robot.id}`}</a></td>
                     <td>{new Date(r.created_at).toLocaleString()}</td>
                     <td>{stateBadge(r.state)}</td>
                     <FiguresCells r={r} />
@@ -241,4 +266,15 @@ function NewRevisionButton(props: { id: number }) {
       {error && <Msg kind="error" testid={`revise-${props.id}-error`}>{error}</Msg>}
     </>
   );
+}
+
+/** One entry per robot: robot records of the same name are one robot (the first record stands for it). */
+export function distinctRobots(robots: RobotOut[]): RobotOut[] {
+  const seen = new Set<string>();
+  return robots.filter((r) => {
+    const key = r.name ? `n:${r.name}` : `id:${r.id}`;
+    if (seen.has(key)) return false;
+    seen.add(key);
+    return true;
+  });
 }

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import tempfile
 
-from fastapi import APIRouter, Depends, File, UploadFile
+from fastapi import APIRouter, Depends, File, Form, UploadFile
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
@@ -21,13 +21,21 @@ ERRORS = {413: {"model": s.ErrorBody}, 415: {"model": s.ErrorBody}, 422: {"model
 @router.post("/bundles", status_code=201, response_model=s.BundleImported, responses=ERRORS,
              summary="Import a chaincal-bundle/1 zip as a new session (all or nothing)")
 async def import_bundle(file: UploadFile = File(..., description="zip of a bundle folder"),
+                        robot_name: str | None = Form(
+                            None, max_length=200,
+                            description="name or serial of the robot, when the bundle names none "
+                                        "(robot.name); the robot's sessions are merged by it"),
+                        require_robot_name: bool = Form(
+                            False, description="refuse (422, field robot_name) a bundle that names no "
+                                               "robot when robot_name is not given (the wizard asks then)"),
                         dbm: Database = Depends(get_dbm),
                         settings: Settings = Depends(get_settings)) -> s.BundleImported:
     data = await read_upload(file, settings)
 
     def work():
         lb = store.read_bundle_zip(data, settings)
-        return store.import_bundle(dbm, lb)
+        return store.import_bundle(dbm, lb, robot_name=robot_name,
+                                   require_robot_name=require_robot_name)
 
     return await run_in_threadpool(work)
 

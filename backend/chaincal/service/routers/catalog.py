@@ -8,7 +8,7 @@ from sqlalchemy import select
 from ... import __version__
 from .. import models as m
 from .. import schemas as s
-from .. import store, views
+from .. import history, store, views
 from ..db import Database
 from ..errors import NotFound
 from .deps import get_dbm
@@ -80,6 +80,14 @@ def list_robots(dbm: Database = Depends(get_dbm)) -> list[s.RobotOut]:
 def create_robot(body: s.RobotIn, dbm: Database = Depends(get_dbm)) -> s.RobotOut:
     with dbm.write() as db:
         return views.robot_out(store.robot_row(db, body.name, store.to_mm(body.reflector_rcs, body.units, field="reflector_rcs")))
+
+
+@router.get("/robots/{robot_id}/history", response_model=s.RobotHistory, responses=ERR,
+            summary="The robot's calibrations over time: H_ccs_rcs, its sigma, the drift against "
+                    "the first (robot rows of the same name are one robot)")
+def get_robot_history(robot_id: int, dbm: Database = Depends(get_dbm)) -> s.RobotHistory:
+    with dbm.read() as db:
+        return history.robot_history(db, robot_id)
 
 
 @router.get("/robots/{robot_id}", response_model=s.RobotOut, responses=ERR)

@@ -107,8 +107,26 @@ def _text_or_none(raw: bytes) -> str | None:
         return None
 
 
-def import_bundle(dbm: Database, lb: LoadedBundle) -> s.BundleImported:
+def _robot_name(in_bundle: str | None, given: str | None, required: bool) -> str | None:
+    """The robot's name for an import: the bundle's, else the one given (refusals: module doc)."""
+    given = (given or "").strip() or None
+    in_bundle = (in_bundle or "").strip() or None
+    if in_bundle and given and given != in_bundle:
+        raise Invalid(f"the bundle names its robot {in_bundle!r}, not {given!r}; leave robot_name "
+                      "empty or change robot.name in session.json", field="robot_name")
+    if not (in_bundle or given) and required:
+        raise Invalid("the bundle names no robot (robot.name); give the robot's name or serial, "
+                      "so that its calibrations are kept together", field="robot_name")
+    return in_bundle or given
+
+
+def import_bundle(dbm: Database, lb: LoadedBundle, *, robot_name: str | None = None,
+                  require_robot_name: bool = False) -> s.BundleImported:
     """Store a loaded bundle as a new session (all or nothing).
+
+    ``robot_name`` names the robot when the bundle's ``robot.name`` is empty (a different name
+    there is refused); with ``require_robot_name`` a bundle naming no robot is refused when no
+    ``robot_name`` is given (field ``robot_name``), so the caller can ask for it.
 
     Every image is checked (type, completeness, size against its camera) before the single
     write transaction starts. Memory stays bounded whatever the number of members: each member
@@ -124,6 +142,7 @@ def import_bundle(dbm: Database, lb: LoadedBundle) -> s.BundleImported:
 def _check_members(lb: LoadedBundle, tmp: Path) -> dict[str, tuple[ImageInfo, Path]]:
     """Each image of the bundle spooled to ``tmp`` and checked, one at a time."""
     b = lb.bundle
+    robot_name = _robot_name(b.robot.name, robot_name, require_robot_name)
     fields = _image_fields(b)
     cam_of = b.image_cameras()
     infos: dict[str, tuple[ImageInfo, Path]] = {}
@@ -167,7 +186,7 @@ def _store_bundle(dbm: Database, lb: LoadedBundle, infos: dict[str, tuple[ImageI
                 image_ids[name], created = store_image_file(db, info, path)
             new += int(created)
         cams = {k: camera_row(db, k, spec) for k, spec in b.cameras.items()}
-        robot = robot_row(db, b.robot.name, list(b.robot.reflector_rcs))
+        robot = robot_row(db, robot_name, list(b.robot.reflector_rcs))
         obj = m.CalibrationObject(name=b.name, reference_plate=b.reference_plate,
                                   nest_source="stereo" if b.nest_stereo else "plate")
         db.add(obj)
@@ -231,7 +250,7 @@ def _store_bundle(dbm: Database, lb: LoadedBundle, infos: dict[str, tuple[ImageI
                             units="mm", imu_yaw_deg=r.imu_yaw_deg, session_id=sess.id)
         db.flush()
         return s.BundleImported(session_id=sess.id, object_id=obj.id, robot_id=robot.id,
-                                images=len(infos), new_images=new)
+                                robot_name=robot.name, images=len(infos), new_images=new)
 
 
 def export_bundle(dbm: Database, session_id: int, out) -> str:
