@@ -134,15 +134,15 @@ def import_bundle(dbm: Database, lb: LoadedBundle, *, robot_name: str | None = N
     budget (:func:`chaincal.service.images.memory_budget`), and its bytes are read back one
     member at a time into the transaction.
     """
+    name = _robot_name(lb.bundle.robot.name, robot_name, require_robot_name)  # before any image work
     with tempfile.TemporaryDirectory(prefix="chaincal-import-") as tmp:
         infos = _check_members(lb, Path(tmp))
-        return _store_bundle(dbm, lb, infos)
+        return _store_bundle(dbm, lb, infos, name)
 
 
 def _check_members(lb: LoadedBundle, tmp: Path) -> dict[str, tuple[ImageInfo, Path]]:
     """Each image of the bundle spooled to ``tmp`` and checked, one at a time."""
     b = lb.bundle
-    robot_name = _robot_name(b.robot.name, robot_name, require_robot_name)
     fields = _image_fields(b)
     cam_of = b.image_cameras()
     infos: dict[str, tuple[ImageInfo, Path]] = {}
@@ -173,7 +173,8 @@ def _check_members(lb: LoadedBundle, tmp: Path) -> dict[str, tuple[ImageInfo, Pa
     return infos
 
 
-def _store_bundle(dbm: Database, lb: LoadedBundle, infos: dict[str, tuple[ImageInfo, Path]]) -> s.BundleImported:
+def _store_bundle(dbm: Database, lb: LoadedBundle, infos: dict[str, tuple[ImageInfo, Path]],
+                  robot_name: str | None) -> s.BundleImported:
     b = lb.bundle
     with dbm.write() as db:
         image_ids: dict[str, int] = {}
