@@ -45,7 +45,10 @@ export function parsePixelCsv(text: string): { rows: { shot: number; point: [num
   const errors: string[] = [];
   let order = 0;
   text.split(/\r?\n/).forEach((line, i) => {
-    const parts = line.trim().split(/[\s,;\t]+/).filter(Boolean);
+    // ";" separates the cells (a European export): a comma is then the decimal comma.
+    const parts = line.includes(';')
+      ? line.trim().split(/[;\t]+/).map((x) => x.trim().replace(/^([+-]?\d+),(\d+)$/, '$1.$2')).filter(Boolean)
+      : line.trim().split(/[\s,\t]+/).filter(Boolean);
     if (!parts.length || line.trim().startsWith('#')) return;
     const nums = parts.map((x) => parseNumber(x));
     if (nums.some((x) => x === null)) {

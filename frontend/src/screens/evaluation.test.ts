@@ -10,6 +10,11 @@ describe('pixel coordinates from CSV', () => {
   it('reads "x, y" lines in shot order', () => {
     expect(parsePixelCsv('10 20\n30\t40').rows).toEqual([{ shot: 0, point: [10, 20] }, { shot: 1, point: [30, 40] }]);
   });
+  it('reads ";" separated lines with decimal commas, as the tracker import does', () => {
+    const r = parsePixelCsv('shot;x;y\n1; 101,5; 202,25\n2;-3,75;4\n');
+    expect(r.errors).toEqual([]);
+    expect(r.rows).toEqual([{ shot: 0, point: [101.5, 202.25] }, { shot: 1, point: [-3.75, 4] }]);
+  });
   it('names the bad lines', () => {
     const r = parsePixelCsv('1, 2, 3\nfoo, 3\n1 2 3 4');
     expect(r.rows).toEqual([{ shot: 0, point: [2, 3] }]);
