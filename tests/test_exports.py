@@ -618,3 +618,16 @@ def test_urdf_is_well_formed_with_characters_xml_does_not_allow(result):
         parser.Parse(ex.content.encode("utf-8"), True)  # raises ExpatError when not well-formed
         assert "\ufffe" not in ex.content and "\uffff" not in ex.content
     assert "cell   7   end" in exports.urdf_robot(dict(result, name="cell \ufffe 7 \uffff end")).content
+
+
+def test_download_file_names_fit_a_linux_file_name(result, tmp_path):
+    """A 200-character name of accented letters (400 UTF-8 bytes) gives file names under 255 bytes
+    that can be written (ENAMETOOLONG otherwise), cut at a character boundary."""
+    doc = {**result, "name": "é" * 200}
+    names = [exports.transforms_opencv_yaml(doc).filename, exports.result_json(doc).filename,
+             exports.ros2_static_transform_command(doc).filename]
+    for n in names:
+        assert len(n.encode("utf-8")) <= 255, n
+        (tmp_path / n).write_text("x")
+        assert n.startswith("é" * 10)
+    assert exports.cap_bytes("aé", 2) == "a"

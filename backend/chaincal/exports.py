@@ -84,9 +84,19 @@ class Export:
 # --------------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------------
+#: longest file-name stem of a download [UTF-8 bytes]: with its suffix the name stays well under
+#: the 255 bytes a Linux file name may have (a 200-character name of accented letters is 400)
+MAX_STEM_BYTES = 120
+
+
+def cap_bytes(text: str, limit: int) -> str:
+    """``text`` cut to at most ``limit`` UTF-8 bytes, at a character boundary."""
+    return text.encode("utf-8")[:limit].decode("utf-8", "ignore")
+
+
 def _slug(name: str | None, default: str = "calibration") -> str:
     s = "".join(c if c.isalnum() or c in "-_." else "_" for c in (name or default)).strip("_.")
-    return s or default
+    return cap_bytes(s, MAX_STEM_BYTES).strip("_.") or default
 
 
 _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]")

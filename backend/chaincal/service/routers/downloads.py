@@ -140,6 +140,10 @@ def _cached(key, make):
 
 
 def _attachment(content: bytes, filename: str, media_type: str) -> Response:
+    if len(filename.encode("utf-8")) > 255:  # a Linux file name: keep the suffix, cut the stem
+        stem, dot, suffix = filename.rpartition(".")
+        filename = ex.cap_bytes(stem, 250 - len(suffix.encode("utf-8"))) + dot + suffix if dot else \
+            ex.cap_bytes(filename, 255)
     ascii_name = filename.encode("ascii", "replace").decode().replace('"', "_").replace("?", "_")
     disp = f'attachment; filename="{ascii_name}"'
     if ascii_name != filename:
