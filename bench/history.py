@@ -15,7 +15,8 @@ each N the benchmark prints the median of 5 requests (after one warm-up) of
   deepest page; for N = 1000 the issue's offset 950), the same page by ``before_id``, and a page
   of ``state=computed``;
 * the first ``GET /api/studies/{id}`` of a new study of 200 computed sessions (two groups);
-* a robot's history: ``GET /api/sessions?robot_id=R&limit=500``;
+* a robot's sessions, ``GET /api/sessions?robot_id=R&limit=500``, and its history (drift of
+  H_ccs_rcs), ``GET /api/robots/{R}/history``;
 * the wizard's first page in Chromium at 1024x768: from the tap on *Calibrations* (on the
   studies page) until 50 rows are drawn (``bench/history_wizard.mjs``).
 """
@@ -134,12 +135,14 @@ def run_store(ns: list[int]) -> None:
                 computed, _ = median_time(c, "/api/sessions?limit=50&state=computed")
                 study, members = study_time(c)
                 history, h_rows = median_time(c, f"/api/sessions?robot_id={robot}&limit=500")
+                drift = median_time(c, f"/api/robots/{robot}/history")[0]
                 wiz = wizard_time(server.url)
                 print(f"[{STORE}] N={n:5d} (filled in {fill_s:6.1f} s): list limit=50 {first * 1e3:7.1f} ms "
                       f"({rows} rows); offset {n - 50} {deep * 1e3:7.1f} ms ({deep_rows} rows, "
                       f"{deep / first:.2f}x first); before_id page {keyset * 1e3:7.1f} ms; "
                       f"state=computed {computed * 1e3:7.1f} ms; study of {members} {study * 1e3:7.1f} ms; "
-                      f"robot history {h_rows} rows {history * 1e3:7.1f} ms; wizard first page "
+                      f"robot's sessions {h_rows} rows {history * 1e3:7.1f} ms; robot history {drift * 1e3:7.1f} ms; "
+                      f"wizard first page "
                       + (f"{wiz * 1e3:.0f} ms" if wiz is not None else "n/a"), flush=True)
     finally:
         server.stop()
