@@ -34,7 +34,7 @@ export function SessionsList() {
   const [more, setMore] = useState(false);
   const [loadingMore, setLoadingMore] = useState(false);
   const [error, setError] = useState<string | null>(null);
-  const [importMsg, setImportMsg] = useState<{ kind: 'ok' | 'error'; text: string } | null>(null);
+  const [importMsg, setImportMsg] = useState<{ kind: 'ok' | 'error'; text: string; sessionId?: number } | null>(null);
   const [busy, setBusy] = useState(false);
   // a bundle that names no robot waits here until the operator gives its name or serial
   const [pending, setPending] = useState<File | null>(null);
@@ -47,7 +47,7 @@ export function SessionsList() {
       const r = await api.importBundle(f, { robotName: name, requireRobotName: true });
       setPending(null);
       setRobotName('');
-      setImportMsg({ kind: 'ok', text: `Imported ${f.name} as session ${r.session_id} (robot ${r.robot_name ?? r.robot_id}).` });
+      setImportMsg({ kind: 'ok', text: `Imported ${f.name} as session ${r.session_id} (robot ${r.robot_name ?? r.robot_id}).`, sessionId: r.session_id });
       const p = await fetchPage(query);
       setRows(p.rows);
       setMore(p.more);
@@ -163,6 +163,12 @@ export function SessionsList() {
           </form>
         )}
         {importMsg && <Msg kind={importMsg.kind} testid="import-msg">{importMsg.text}</Msg>}
+        {importMsg?.sessionId !== undefined && (
+          <button type="button" className="btn primary" data-testid="import-open"
+            onClick={() => navigate({ page: 'session', id: String(importMsg.sessionId), step: 1, view: false })}>
+            Open session {importMsg.sessionId}
+          </button>
+        )}
         {rows === null && !error && <p className="muted">Loading…</p>}
         {rows && rows.length === 0 && <p className="muted" data-testid="sessions-empty">No sessions match.</p>}
         {rows && rows.length > 0 && (
