@@ -79,12 +79,13 @@ def test_noise_free_synthetic_recovers_truth():
 def test_systematic_terms_add_to_the_budget():
     bundle, dets, truth = synthesize({"scene": "A", "scale": 0.5}, noise=False)
     res = run_pipeline(bundle, dets.images, detections=dets, settings=PipelineSettings(adjust=False))
-    base = adjust_result(bundle, res, AdjustSettings(corner_sigma=0.1, lsq_max_nfev=0))
-    s = AdjustSettings(corner_sigma=0.1, lsq_max_nfev=0, robot_tilt_systematic_deg=0.02,
-                       plate_scale_ppm=100.0, tracker_levelling_deg=0.005)
+    base = adjust_result(bundle, res, AdjustSettings.random_only(corner_sigma=0.1, lsq_max_nfev=0))
+    s = AdjustSettings.random_only(corner_sigma=0.1, lsq_max_nfev=0, robot_tilt_systematic_deg=0.02,
+                                   plate_scale_ppm=100.0, tracker_levelling_deg=0.005)
     sysd = adjust_result(bundle, res, s)
     kinds = {g["group"]: g["kind"] for g in sysd["budget"]["groups"]}
-    for g in ("systematic: robot roll/pitch", "systematic: plate print scale", "systematic: tracker levelling"):
+    for g in ("systematic: floor tilt (common to the poses)", "systematic: plate print scale",
+              "systematic: tracker levelling"):
         assert kinds[g] == "systematic"
     C0 = np.array(base["covariance"]["H_ccs_rcs"]["matrix"])
     C1 = np.array(sysd["covariance"]["H_ccs_rcs"]["matrix"])

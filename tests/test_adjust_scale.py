@@ -89,8 +89,8 @@ def test_observability_is_decided_per_plate():
     assert ps["P0"]["estimate"] == 1.0 and ps["P0"]["sigma"] == ps["P0"]["prior_sigma"] == 0.003
     assert adj["budget"]["systematic_terms"]["scale:P0"]["sigma"] == 0.003
     for b in ps.values():
-        if b["held"] == "not significant":
-            assert b["sigma"] == b["sigma_if_estimated"] <= 7.5e-4 and b["estimate"] == 1.0
+        if b["held"] == "not significant":  # held at the prior: its error is what the prior says
+            assert b["sigma"] == b["prior_sigma"] and b["sigma_if_estimated"] <= 7.5e-4 and b["estimate"] == 1.0
     assert adj["n_unknowns"] == held["n_unknowns"] + sum(b["observable"] for b in ps.values())
     assert not any(b["observable"] for b in held["plate_scale"].values())
     C = np.array(adj["covariance"]["H_ccs_rcs"]["matrix"])

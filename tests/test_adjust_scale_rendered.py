@@ -100,7 +100,8 @@ def test_exact_prints_are_held_and_nothing_gets_worse(scene):
     assert not test["significant"] and test["max_z"] <= 4.0
     ps = auto["adjusted"]["plate_scale"]
     assert {b["held"] for b in ps.values()} == {"not significant"}
-    assert all(b["estimate"] == 1.0 and b["sigma"] == b["sigma_if_estimated"] > 0 for b in ps.values())
+    assert all(b["estimate"] == 1.0 and b["sigma"] == b["prior_sigma"] and b["sigma_if_estimated"] > 0
+               for b in ps.values())  # held at the prior: its sigma is the prior's
     # the same solution as the nominal adjustment (within a small fraction of its sigma), with the
     # held factors' sigma in the budget
     dt, dr = pose_difference(np.array(auto["H_ccs_rcs"]), np.array(nominal["H_ccs_rcs"]))

@@ -342,12 +342,16 @@ def test_all_exports(result):
 
 
 SIGMA = {"translation_mm": [0.4, 0.25, 1.5], "rotation_deg": [0.02, 0.03, 0.01]}
+SIGMA_RCS = {"translation_mm": [1.1, 0.7, 0.3], "rotation_deg": [0.03, 0.01, 0.02]}
+FULL_SIGMA = {**SIGMA, "H_rcs_ccs": SIGMA_RCS, "includes_systematic": True, "coverage_factor": 2.0,
+              "terms": ["robot captures", "systematic: plate print scale", "systematic: robot camera intrinsics"],
+              "defaults_used": ["robot.floor_tilt_sigma_deg"]}
 
 
 def test_exports_state_their_solution(result):
     # an older result (no contract fields): sequential, sigma unknown
-    assert exports.solution_info(result) == {"solution": "sequential", "solution_reason": None,
-                                             "solution_sigma": None}
+    info = exports.solution_info(result)
+    assert (info["solution"], info["solution_reason"], info["solution_sigma"]) == ("sequential", None, None)
     fs = cv2.FileStorage(exports.transforms_opencv_yaml(result).content, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
     assert fs.getNode("solution").string() == "sequential" and fs.getNode("solution_sigma_translation_mm").empty()
     new = dict(result, solution="adjusted", solution_reason="the adjustment passed its checks", solution_sigma=SIGMA)
@@ -355,11 +359,35 @@ def test_exports_state_their_solution(result):
     assert fs.getNode("solution").string() == "adjusted"
     np.testing.assert_allclose(fs.getNode("solution_sigma_translation_mm").mat().ravel(), SIGMA["translation_mm"])
     np.testing.assert_allclose(fs.getNode("solution_sigma_rotation_deg").mat().ravel(), SIGMA["rotation_deg"])
-    for ex in (exports.ros2_static_transform_command(new), exports.urdf_robot(new), exports.halcon_pose(new)):
+    # a result with only the CCS-axis sigma: the HALCON BaseInCamPose (H_ccs_rcs) gives it; the
+    # files in base_link axes say that their axes' sigma is not known instead of mixing frames
+    assert ("1-sigma of H_ccs_rcs along the CCS (camera) axes: translation x y z = 0.4 0.25 1.5 mm, "
+            "rotation about x y z = 0.02 0.03 0.01 deg") in exports.halcon_pose(new).content
+    for ex in (exports.ros2_static_transform_command(new), exports.urdf_robot(new)):
         assert "solution: adjusted" in ex.content, ex.filename
-        assert "translation x y z = 0.4 0.25 1.5 mm, rotation x y z = 0.02 0.03 0.01 deg" in ex.content
+        assert "1-sigma of H_rcs_ccs along the RCS (robot, base_link) axes: not in this result" in ex.content
     assert "solution: sequential" in exports.urdf_robot(result).content
     assert "1-sigma of H_ccs_rcs: unknown" in exports.halcon_pose(result).content
+
+
+def test_exports_give_the_sigma_in_their_own_axes_with_k2_and_terms(result):
+    new = dict(result, solution="adjusted", solution_sigma=FULL_SIGMA)
+    rcs = ("1-sigma of H_rcs_ccs along the RCS (robot, base_link) axes: translation x y z = 1.1 0.7 0.3 mm, "
+           "rotation about x y z = 0.03 0.01 0.02 deg")
+    k2 = "expanded uncertainty (k = 2, about 95 %): translation x y z = 2.2 1.4 0.6 mm"
+    for ex in (exports.ros2_static_transform_command(new), exports.urdf_robot(new), exports.urdf_joint(new),
+               exports.halcon_pose(new, "H_rcs_ccs")):
+        assert rcs in ex.content and k2 in ex.content, ex.filename
+        assert "0.4 0.25 1.5" not in ex.content, ex.filename  # no CCS-axis sigma beside base_link numbers
+        assert "systematic terms: plate print scale, robot camera intrinsics" in ex.content
+        assert "documented defaults used for: robot.floor_tilt_sigma_deg" in ex.content
+    halcon = exports.halcon_pose(new).content
+    assert "along the CCS (camera) axes: translation x y z = 0.4 0.25 1.5 mm" in halcon
+    assert "translation x y z = 0.8 0.5 3 mm" in halcon
+    fs = cv2.FileStorage(exports.transforms_opencv_yaml(new).content, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+    np.testing.assert_allclose(fs.getNode("solution_sigma_rcs_translation_mm").mat().ravel(), SIGMA_RCS["translation_mm"])
+    random_only = dict(new, solution_sigma={**FULL_SIGMA, "includes_systematic": False, "terms": ["robot captures"]})
+    assert "covers the random measurement noise only" in exports.urdf_robot(random_only).content
 
 
 # --------------------------------------------------------------------------------------------

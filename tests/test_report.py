@@ -103,8 +103,12 @@ def test_calibration_report(inputs):
     assert "With 3 nests the residuals lie in the plane of the nests" in text
     assert "Correlation matrix of the camera pose on the robot (RCS axes)" in text
     assert re.search(r"in sigma(\s+-?[0-9.]+){6}", text) and "6-D distance with the correlations" in text
-    for p, b in adj["plate_scale"].items():  # held at nominal by default: 0 off, the sigma it would have
-        assert re.search(rf"{p}\s+\+0\.000\s+-\s+held \(nominal\)\s+{100 * b['sigma_if_estimated']:.3f}", text), p
+    for p, b in adj["plate_scale"].items():  # held (not observable or not significant) with its prior sigma
+        assert not b["observable"] and b["sigma"] == pytest.approx(0.003)
+        assert re.search(rf"{p}\s+\+0\.000\s+0\.300\s+held \(nominal\)\s+{100 * b['sigma_if_estimated']:.3f}", text), p
+    # page 1 says what the sigma covers, with U (k = 2) and the dominant term
+    assert "U (k=2)" in page1 and re.search(r"the\s+systematic\s+terms", page1)
+    assert re.search(r"What\s+cuts\s+it:\s+the\s+largest\s+term\s+is", page1)
     # the per-image pages make the report longer than without images
     _, pages_no_img, _ = _render(calibration_report(result, d["eval_bundle"]), "calibration-no-images")
     assert len(pages) > len(pages_no_img)

@@ -50,6 +50,11 @@ class CameraSpec(_Model):
     dist: list[Finite] = Field(default_factory=list,
                                description="OpenCV distortion coefficients: 0, 4, 5, 8, 12 or 14")
     source: str | None = Field(None, description="Where the intrinsics came from")
+    std_deviations: list[Finite] | None = Field(None, description=(
+        "1-sigma standard deviations of the intrinsics in OpenCV's stdDeviationsIntrinsics order "
+        "(fx, fy, cx, cy [px], k1, k2, p1, p2, k3, k4, k5, k6, s1-s4, tau_x, tau_y): 4 plus as "
+        "many as dist has (up to the 18 calibrateCameraExtended returns); without it a default "
+        "per camera applies (docs/adjustment.md)"))
 
     @field_validator("dist")
     @classmethod
@@ -87,6 +92,13 @@ class TrackerBlock(_Model):
 class RobotBlock(_Model):
     reflector_rcs: Vec3 = Field(description="Robot reflector centre in RCS [mm] (lever arm)")
     name: str | None = None
+    floor_tilt_sigma_deg: Finite | None = Field(None, description=(
+        "1-sigma tilt of the floor at the robot poses about each horizontal axis [deg] (half of "
+        "its variance common to all poses, half per pose); default 0.05 deg, a good factory "
+        "floor (docs/adjustment.md)"))
+    imu_tilt_sigma_deg: Finite | None = Field(None, description=(
+        "1-sigma of the IMU's roll and pitch readings (robot_pose.imu_roll_deg / imu_pitch_deg) "
+        "[deg]; default 0.02 deg"))
 
 
 class PoseReading(_Model):
@@ -95,13 +107,22 @@ class PoseReading(_Model):
     reflector_tcs: Vec3 | None = None
     yaw_deg: Finite | None = None
     imu_yaw_deg: Finite | None = None
+    imu_roll_deg: Finite | None = Field(None, description=(
+        "roll of the robot (about its x axis, after yaw and pitch) read by its IMU [deg]; with "
+        "imu_pitch_deg the pose uses them instead of zero"))
+    imu_pitch_deg: Finite | None = Field(None, description="pitch (about the robot's y axis) read by its IMU [deg]")
     H_tcs_rcs: Matrix4 | None = None
 
     @model_validator(mode="after")
     def _one_kind(self):
+        if (self.imu_roll_deg is None) != (self.imu_pitch_deg is None):
+            raise ValueError("give both imu_roll_deg and imu_pitch_deg (or neither)")
         if self.H_tcs_rcs is not None:
             if self.reflector_tcs is not None or self.yaw_deg is not None or self.imu_yaw_deg is not None:
                 raise ValueError("give either H_tcs_rcs or reflector_tcs with a heading, not both")
+            if self.imu_roll_deg is not None:
+                raise ValueError("H_tcs_rcs already holds roll and pitch; give imu_roll_deg/imu_pitch_deg "
+                                 "with reflector_tcs and a heading instead")
             H = np.array(self.H_tcs_rcs, dtype=float)
             from .geometry import is_rigid
             if H.shape != (4, 4) or not is_rigid(H, 1e-6):
@@ -179,7 +200,7 @@ class RunSettings(_Model):
     solution: Literal["adjusted", "sequential"] = Field("adjusted", description=(
         "Which solution the top-level H_ccs_rcs carries: the joint adjustment (when it converged "
         "and its checks pass) or the paper's sequential chain"))
-    plate_scale: Literal["nominal", "estimate", "auto"] = Field("nominal", description=(
+    plate_scale: Literal["nominal", "estimate", "auto"] = Field("estimate", description=(
         "Print scale of the plates in the joint adjustment: held at the nominal (or plate_scale "
         "measured) size, estimated where the data make it observable and significant, or auto: "
         "estimated when the nests come from nest_stereo (the tracker then fixes P0's scale), "
@@ -214,7 +235,7 @@ class Bundle(_Model):
 
     @model_validator(mode="after")
     def _references(self):
-        errors: list[tuple[str, str]] = []
+        errors: list[tuple[str, str]] = list(_uncertainty_errors(self))
         for p, m in (self.plate_scale or {}).items():
             if p not in self.plates:
                 errors.append((f"plate_scale.{p}", f"plate {p!r} is not defined in plates"))
@@ -284,6 +305,70 @@ class Bundle(_Model):
 
     def shot_camera(self, shot: Shot) -> str:
         return shot.camera or self.captures[0].camera
+
+
+MAX_TILT_SIGMA_DEG = 2.0  # a floor or IMU tilt sigma above this is a unit slip (mrad, arcmin, %)
+MAX_IMU_TILT_DEG = 15.0  # a floor robot tilts a few degrees at most
+
+
+def _camera_std_errors(name: str, cam: CameraSpec) -> list[tuple[str, str]]:
+    """Errors of ``cameras.<name>.std_deviations`` (count, sign, unit slips)."""
+    sd = cam.std_deviations
+    if sd is None:
+        return []
+    field = f"cameras.{name}.std_deviations"
+    n_max = 4 + max(len(cam.dist), 0)
+    if not 4 <= len(sd) <= 18:
+        return [(field, f"{len(sd)} values given; give fx, fy, cx, cy and the distortion terms' "
+                        f"standard deviations (4 to 18 values, OpenCV's stdDeviationsIntrinsics order)")]
+    if len(sd) > n_max and any(v != 0 for v in sd[n_max:]):
+        return [(f"{field}[{n_max}]", f"the camera has {len(cam.dist)} distortion coefficients, so at most "
+                                      f"{n_max} standard deviations can be non-zero (got {sd[n_max]})")]
+    for i, v in enumerate(sd):
+        if v < 0:
+            return [(f"{field}[{i}]", f"a standard deviation cannot be negative (got {v})")]
+    f = (cam.K[0][0], cam.K[1][1])
+    for i in (0, 1):
+        if sd[i] > 0.05 * f[i]:
+            return [(f"{field}[{i}]", f"the sigma of {'fx' if i == 0 else 'fy'} is in px like fx ({f[i]:g} px); "
+                                      f"{sd[i]:g} px is {100 * sd[i] / f[i]:.1f} % of it: a calibration that "
+                                      "uncertain is unusable (a value in another unit?)")]
+    for i, size in ((2, cam.width), (3, cam.height)):
+        if sd[i] > 0.05 * size:
+            return [(f"{field}[{i}]", f"the sigma of {'cx' if i == 2 else 'cy'} is in px; {sd[i]:g} px is more "
+                                      f"than 5 % of the image ({size} px): a value in another unit?")]
+    for i, v in enumerate(sd[4:], start=4):
+        if v > 1.0:
+            return [(f"{field}[{i}]", f"distortion coefficients are unitless and their sigma is far below 1 "
+                                      f"(got {v}; a percentage?)")]
+    return []
+
+
+def _tilt_errors(b: "Bundle") -> list[tuple[str, str]]:
+    """Errors of the floor-tilt and IMU roll/pitch fields (degrees; unit slips)."""
+    out = []
+    for key in ("floor_tilt_sigma_deg", "imu_tilt_sigma_deg"):
+        v = getattr(b.robot, key)
+        if v is not None and not 0 <= v <= MAX_TILT_SIGMA_DEG:
+            out.append((f"robot.{key}", f"a tilt sigma in degrees between 0 and {MAX_TILT_SIGMA_DEG:g} "
+                                        f"(e.g. 0.05; got {v}: mrad, arcmin or a percentage?)"))
+    poses = [(f"captures[{i}].robot_pose", c.robot_pose) for i, c in enumerate(b.captures)]
+    if b.evaluation:
+        poses += [(f"evaluation.shots[{i}].robot_pose", s.robot_pose) for i, s in enumerate(b.evaluation.shots)]
+    for path, p in poses:
+        for key in ("imu_roll_deg", "imu_pitch_deg"):
+            v = getattr(p, key)
+            if v is not None and abs(v) > MAX_IMU_TILT_DEG:
+                out.append((f"{path}.{key}", f"a floor robot's {key[4:-4]} is a few degrees at most "
+                                             f"(|value| <= {MAX_IMU_TILT_DEG:g} deg; got {v}: radians?)"))
+    return out
+
+
+def _uncertainty_errors(b: "Bundle") -> list[tuple[str, str]]:
+    out = []
+    for name, cam in b.cameras.items():
+        out += _camera_std_errors(name, cam)
+    return out + _tilt_errors(b)
 
 
 def _loc_to_path(loc: tuple) -> str:

@@ -283,6 +283,6 @@ def calibrate_from_detections(detections: Sequence[tuple[str, PlateDetection]], 
               f"RMS {float(rms):.3f} px" + (f", flags {'|'.join(names)}" if names else ""))
     camera = {"model": "opencv", "width": int(size[0]), "height": int(size[1]),
               "K": [[float(v) for v in row] for row in K], "dist": [float(v) for v in dist],
-              "source": source}
+              "source": source, "std_deviations": [float(v) for v in std[:4 + nd]]}
     return CalibrationResult(camera=camera, rms_px=float(rms), views=views, intrinsics_std=intrinsics_std,
                              coverage=float(coverage), warnings=warnings, plate=plate, flags=names)

@@ -73,6 +73,8 @@ class CheckSettings:
         with fewer corners than ``weak_link_corners``, less than ``weak_link_fraction`` of its
         corners, and a second IPPE solution less than ``weak_link_ippe_ratio`` times worse (its
         tilt barely determined; 1.5 stops the run) makes a weak link (a warning).
+    shot_pick_sigma_px : sigma of a tapped evaluation point [px] (the ``evaluation.consistency``
+        check's prediction of e_perp).
     """
 
     robot_size_mm: float = 2500.0
@@ -86,6 +88,7 @@ class CheckSettings:
     weak_link_corners: int = 20
     weak_link_fraction: float = 1.0 / 3.0
     weak_link_ippe_ratio: float = 10.0
+    shot_pick_sigma_px: float = 0.5
 
 
 def _num(v) -> float | None:

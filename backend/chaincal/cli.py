@@ -256,13 +256,17 @@ def cmd_simulate(args) -> int:
     if not (0.0 <= args.capture_spread <= 600.0):
         raise CliError(f"capture spread {args.capture_spread} mm out of range; use 0 .. 600",
                        field="--capture-spread")
+    if not (0.0 <= args.floor_tilt <= 2.0):
+        raise CliError(f"floor tilt {args.floor_tilt} deg out of range; use 0 .. 2 (degrees, e.g. 0.05)",
+                       field="--floor-tilt")
     print_scale = _print_scale_arg(args.print_scale, args.scene, args.seed, args.print_scale_spread)
     truth = simulate_scene(args.scene, args.seed, Path(args.out), scale=args.scale,
                            captures=args.captures, shots=args.shots,
                            images_per_link=args.images_per_link, nest_stereo=args.nest_stereo,
                            imu=args.imu, print_scale=print_scale,
                            print_scale_spread=args.print_scale_spread, shot_images=args.shot_images,
-                           capture_spread_mm=args.capture_spread, robot_seed=args.robot_seed)
+                           capture_spread_mm=args.capture_spread, robot_seed=args.robot_seed,
+                           floor_tilt_deg=args.floor_tilt, intrinsics_error=args.intrinsics_error)
     robot = "" if args.robot_seed is None else f", robot seed {args.robot_seed}"
     print(f"Scene {args.scene}, seed {args.seed}{robot}: bundle written to {args.out} "
           f"(truth.json beside session.json)")
@@ -384,6 +388,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                    help="also render one robot image per evaluation shot (eval/NN.png) with the reference mark")
     p.add_argument("--capture-spread", type=float, default=100.0, metavar="MM",
                    help="robot positions of the captures vary by +- MM (default 100)")
+    p.add_argument("--floor-tilt", type=float, default=0.0, metavar="DEG",
+                   help="the floor tilts each robot pose by DEG (1 sigma per axis; half common to all poses, "
+                        "half per pose); the bundle states robot.floor_tilt_sigma_deg")
+    p.add_argument("--intrinsics-error", action="store_true",
+                   help="the bundle's intrinsics are off by a draw of the std_deviations it states")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("export", help="write every download of a result (OpenCV, ROS 2, URDF, HALCON, CSV)")

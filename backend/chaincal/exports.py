@@ -173,35 +173,74 @@ class _TextFields:
         return out
 
 
+def _sigma3(sg) -> dict | None:
+    ok = (isinstance(sg, Mapping)
+          and all(len(sg.get(k) or []) == 3 for k in ("translation_mm", "rotation_deg")))
+    return {k: [float(v) for v in sg[k]] for k in ("translation_mm", "rotation_deg")} if ok else None
+
+
 def solution_info(result: Mapping[str, Any]) -> dict:
     """Which solution a result's top-level transform is (the result-format contract of docs/formats.md).
 
     Returns ``{"solution": "adjusted" | "sequential", "solution_reason": str | None,
-    "solution_sigma": {"translation_mm": [3], "rotation_deg": [3]} | None}``; results written
-    before the contract default to ``"sequential"`` and no sigma.
+    "solution_sigma": {"translation_mm": [3], "rotation_deg": [3]} | None}`` (H_ccs_rcs, CCS
+    axes), ``"sigma_rcs"`` (the same for H_rcs_ccs along the RCS axes, or None), ``"terms"`` (what
+    the sigma includes), ``"includes_systematic"``, ``"defaults_used"`` and ``"k"`` (coverage
+    factor of the expanded uncertainty); results written before the contract default to
+    ``"sequential"`` and no sigma.
     """
     sol = result.get("solution") or "sequential"
     sigma = result.get("solution_sigma")
-    ok = (isinstance(sigma, Mapping)
-          and all(len(sigma.get(k) or []) == 3 for k in ("translation_mm", "rotation_deg")))
-    return {"solution": str(sol), "solution_reason": result.get("solution_reason"),
-            "solution_sigma": {k: [float(v) for v in sigma[k]] for k in ("translation_mm", "rotation_deg")}
-            if ok else None}
+    sg = _sigma3(sigma)
+    extra = sigma if isinstance(sigma, Mapping) and sg else {}
+    return {"solution": str(sol), "solution_reason": result.get("solution_reason"), "solution_sigma": sg,
+            "sigma_rcs": _sigma3(extra.get("H_rcs_ccs")), "terms": [str(t) for t in extra.get("terms") or []],
+            "includes_systematic": bool(extra.get("includes_systematic")),
+            "defaults_used": [str(t) for t in extra.get("defaults_used") or []],
+            "k": float(extra.get("coverage_factor") or 2.0)}
 
 
-def _solution_lines(result: Mapping[str, Any]) -> list[str]:
-    """Comment lines naming the solution and its sigma (no user text)."""
+def _fmt3(v: Sequence[float]) -> str:
+    return " ".join(f"{x:.3g}" for x in v)
+
+
+def sigma_lines(result: Mapping[str, Any], which: str = "H_ccs_rcs") -> list[str]:
+    """Comment lines with the sigma of the transform a file holds, along the axes its numbers are
+    in (``which`` "H_ccs_rcs": CCS axes; "H_rcs_ccs": RCS / base_link axes), the expanded
+    uncertainty (k = 2) and the terms the sigma includes (no user text)."""
     info = solution_info(result)
-    lines = [f"solution: {info['solution']} (H_ccs_rcs of the "
-             f"{'joint adjustment' if info['solution'] == 'adjusted' else 'sequential chain, as in the paper'})"]
-    sg = info["solution_sigma"]
-    if sg:
-        lines.append("1-sigma of H_ccs_rcs per axis: translation x y z = "
-                     + " ".join(f"{v:.3g}" for v in sg["translation_mm"]) + " mm, rotation x y z = "
-                     + " ".join(f"{v:.3g}" for v in sg["rotation_deg"]) + " deg")
+    sg = info["solution_sigma"] if which == "H_ccs_rcs" else info["sigma_rcs"]
+    axes = "CCS (camera) axes" if which == "H_ccs_rcs" else "RCS (robot, base_link) axes"
+    if sg is None:
+        if info["solution_sigma"] is not None:
+            return [f"1-sigma of {which} along the {axes}: not in this result (older result: only the CCS-axis "
+                    "sigma of H_ccs_rcs is known: translation x y z = "
+                    f"{_fmt3(info['solution_sigma']['translation_mm'])} mm, rotation x y z = "
+                    f"{_fmt3(info['solution_sigma']['rotation_deg'])} deg)"]
+        return [f"1-sigma of {which}: unknown (no adjustment covariance in the result)"]
+    k = info["k"]
+    lines = [f"1-sigma of {which} along the {axes}: translation x y z = {_fmt3(sg['translation_mm'])} mm, "
+             f"rotation about x y z = {_fmt3(sg['rotation_deg'])} deg",
+             f"expanded uncertainty (k = {k:g}, about 95 %): translation x y z = "
+             f"{_fmt3([k * v for v in sg['translation_mm']])} mm, rotation about x y z = "
+             f"{_fmt3([k * v for v in sg['rotation_deg']])} deg"]
+    sys_terms = [t.removeprefix("systematic: ") for t in info["terms"] if t.startswith("systematic")]
+    if info["includes_systematic"] and sys_terms:
+        lines.append("the sigma includes the random measurement noise and the systematic terms: "
+                     + ", ".join(sys_terms))
     else:
-        lines.append("1-sigma of H_ccs_rcs: unknown (no adjustment covariance in the result)")
+        lines.append("the sigma covers the random measurement noise only (no systematic terms)")
+    if info["defaults_used"]:
+        lines.append("documented defaults used for: " + ", ".join(info["defaults_used"]))
     return lines
+
+
+def _solution_lines(result: Mapping[str, Any], which: str = "H_ccs_rcs") -> list[str]:
+    """Comment lines naming the solution and the sigma of ``which`` (no user text)."""
+    info = solution_info(result)
+    return [f"solution: {info['solution']} (H_ccs_rcs of the "
+            f"{'joint adjustment' if info['solution'] == 'adjusted' else 'sequential chain, as in the paper'})",
+            *sigma_lines(result, which)]
 
 
 def _H(result: Mapping[str, Any], key: str = "H_ccs_rcs") -> np.ndarray:
@@ -247,7 +286,8 @@ def transforms_opencv_yaml(result: Mapping[str, Any]) -> Export:
     Read back with ``cv2.FileStorage(path, cv2.FILE_STORAGE_READ).getNode("H_ccs_rcs").mat()``.
     Also holds ``units`` (``"mm"``), ``convention`` (``"p_a = H_a_b @ p_b"``), ``solution``
     (``"adjusted"`` or ``"sequential"``) and, when known, ``solution_sigma_translation_mm`` and
-    ``solution_sigma_rotation_deg`` (1x3, per axis of ``H_ccs_rcs``).
+    ``solution_sigma_rotation_deg`` (1x3, per axis of ``H_ccs_rcs``, CCS axes) and
+    ``solution_sigma_rcs_translation_mm`` / ``_rotation_deg`` (``H_rcs_ccs``, RCS axes).
     """
     H = _H(result)
     info = solution_info(result)
@@ -255,7 +295,7 @@ def transforms_opencv_yaml(result: Mapping[str, Any]) -> Export:
                          | cv2.FILE_STORAGE_FORMAT_YAML)
     fs.writeComment("chaincal camera-to-robot calibration; H_a_b maps points of frame b into frame a")
     fs.writeComment("rcs = robot (base_link), ccs = robot camera (OpenCV optical frame); lengths in mm")
-    for line in _solution_lines(result):
+    for line in _solution_lines(result) + sigma_lines(result, "H_rcs_ccs"):
         fs.writeComment(line)
     texts = _TextFields(fs)
     texts.write("name", _one_line(result.get("name")))
@@ -265,6 +305,9 @@ def transforms_opencv_yaml(result: Mapping[str, Any]) -> Export:
     if info["solution_sigma"]:
         fs.write("solution_sigma_translation_mm", np.array([info["solution_sigma"]["translation_mm"]]))
         fs.write("solution_sigma_rotation_deg", np.array([info["solution_sigma"]["rotation_deg"]]))
+    if info["sigma_rcs"]:  # the camera pose in the robot frame, along the RCS axes
+        fs.write("solution_sigma_rcs_translation_mm", np.array([info["sigma_rcs"]["translation_mm"]]))
+        fs.write("solution_sigma_rcs_rotation_deg", np.array([info["sigma_rcs"]["rotation_deg"]]))
     fs.write("H_ccs_rcs", H)
     fs.write("H_rcs_ccs", inv_H(H))
     text = texts.finish()
@@ -302,7 +345,7 @@ def ros2_static_transform_command(result: Mapping[str, Any], parent_frame: str =
         f"parent frame: {parent_frame} (robot, RCS); child frame: {child_frame} (camera optical",
         "frame, CCS: x right, y down, z forward). Transform = pose of the camera in the robot frame",
         "(H_rcs_ccs), translation in metres, rotation as quaternion x y z w.",
-        *_solution_lines(result),
+        *_solution_lines(result, "H_rcs_ccs"),
     ]
     text = "#!/bin/sh\n" + "".join(f"# {c}\n" for c in comments) + f"{cmd}\n"
     return Export(text, f"{_slug(result.get('name'))}_static_tf.sh", "text/x-shellscript")
@@ -328,7 +371,7 @@ def _urdf_joint_element(result, parent_link, child_link, joint_name) -> ET.Eleme
 def _urdf_comment(result: Mapping[str, Any]) -> str:
     lines = [f"chaincal calibration {_one_line(result.get('name'))}: pose of the camera optical frame "
              "(child, CCS) in the robot frame (parent, RCS); xyz in m, rpy in rad (R = Rz(y) Ry(p) Rx(r))",
-             *_solution_lines(result)]
+             *_solution_lines(result, "H_rcs_ccs")]
     return "".join(f"<!-- {_xml_comment_text(line)} -->\n" for line in lines)
 
 
@@ -403,7 +446,7 @@ def halcon_pose(result: Mapping[str, Any], which: str = "H_ccs_rcs", pose_type: 
     H = _H(result, which)
     halcon_name = "BaseInCamPose" if which == "H_ccs_rcs" else "CamInBasePose"
     text = halcon_pose_text(H, pose_type, [f"chaincal {halcon_name} ({which}, mm in chaincal, m here)",
-                                           *_solution_lines(result)])
+                                           *_solution_lines(result, which)])
     return Export(text, f"{_slug(result.get('name'))}_{halcon_name}.dat", "text/plain")
 
 

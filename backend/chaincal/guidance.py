@@ -135,7 +135,7 @@ class Session:
         f = self.prob.scale_factor(self.x, plate)
         px = cam.project(transform_points(H_cam_p0 @ self.H_p0_p[plate], obj * f))
         return Corners(kind, f"next-best {kind}", plate, cam, np.arange(len(obj)), obj, px,
-                       self.sigma(kind, plate), index, group)
+                       self.sigma(kind, plate), index, group, camera=cam_name)
 
     # ---- prediction
     def predict(self, new_images: dict[int, np.ndarray] | None = None, blocks: list | None = None,
@@ -244,7 +244,9 @@ class Session:
                                                    CAPTURE_ANGLE_RANGE):
                 continue
             refl = transform_points(T, refl_rcs)[0]
-            cap = Capture(k_new, "next-best capture", refl, yaw, sig_refl, T)
+            like = self.prob.captures[0]  # the new pose stands on the same floor as the others
+            cap = Capture(k_new, "next-best capture", refl, yaw, sig_refl, T, tilt_sigma=like.tilt_sigma,
+                          tilt_held=like.tilt_held)
             block = self.corners_block("capture", self.observed, cam_name, inv_H(H_p0_ccs), k_new, "robot captures")
             pred = self.predict(blocks=[block], new_captures=[cap])
             out.append({"kind": "capture", "camera": cam_name, "plate": self.observed,

@@ -394,6 +394,12 @@ def _validate_spec(spec: dict, file: str) -> dict:
         raise ImportFormatError(f"camera is not a valid OpenCV camera: {msg}", field=loc or None, file=file) from None
 
 
+def _std_for(std: np.ndarray, n_dist: int) -> list[float]:
+    """The intrinsics' standard deviations a camera with ``n_dist`` coefficients uses: OpenCV's
+    18 ``stdDeviationsIntrinsics`` cut to fx, fy, cx, cy and the model's distortion terms."""
+    return [float(v) for v in std[:4 + n_dist]] if len(std) > 4 + n_dist else [float(v) for v in std]
+
+
 def read_opencv_camera_yaml(text: str | bytes, file: str = "camera.yml") -> CameraImport:
     """An OpenCV FileStorage camera file (YAML, XML or JSON) as a camera spec.
 
@@ -440,9 +446,13 @@ def read_opencv_camera_yaml(text: str | bytes, file: str = "camera.yml") -> Came
         W, H = int(s[0]), int(s[1])
     else:
         raise ImportFormatError("no image size (image_width/image_height or image_size) found", file=file)
+    Sn = node("std_deviations", "std_deviations_intrinsics", "stdDeviationsIntrinsics", "std_intrinsics")
+    std = None if Sn is None or Sn.mat() is None else np.asarray(Sn.mat(), float).reshape(-1)
     fs.release()
     spec = {"model": "opencv", "width": W, "height": H, "K": K.reshape(3, 3).tolist(),
             "dist": dist.tolist(), "source": f"OpenCV FileStorage {file}"}
+    if std is not None:  # the calibration's own uncertainty (OpenCV's stdDeviationsIntrinsics order)
+        spec["std_deviations"] = _std_for(std, len(dist))
     return CameraImport(_validate_spec(spec, file), "opencv-yaml")
 
 
@@ -497,6 +507,12 @@ def read_camera_info_yaml(text: str | bytes, file: str = "camera_info.yaml") -> 
         raise ImportFormatError("camera_matrix must have 9 numbers, distortion_coefficients numbers", file=file) from None
     spec = {"model": "opencv", "width": int(W), "height": int(H), "K": Karr.tolist(), "dist": Darr.tolist(),
             "source": f"ROS camera_info {doc.get('camera_name') or file}"}
+    S = mat("std_deviations", "std_deviations_intrinsics")
+    if S is not None:
+        try:
+            spec["std_deviations"] = _std_for(np.asarray(S, float).reshape(-1), len(Darr))
+        except (ValueError, TypeError):
+            raise ImportFormatError("std_deviations must be numbers", file=file, field="std_deviations") from None
     return CameraImport(_validate_spec(spec, file), "ros-camera-info", notes=notes)
 
 

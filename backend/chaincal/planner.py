@@ -212,8 +212,9 @@ def _settings(d: dict, fast: bool = False, scales: bool | None = None) -> Adjust
     """Adjustment settings of a design: print scales estimated when the design has print errors
     (``scales`` None) or when asked; otherwise held at nominal, as the planner predicted before."""
     scales = _has_print_error(d) if scales is None else scales
-    s = AdjustSettings(heading_sigma_deg=float(d.get("heading_sigma_deg", 0.01)),
-                       plate_scale="estimate" if scales else "nominal")
+    # the planner's observations are perturbed by random noise only: an ideal cell's settings
+    s = AdjustSettings.random_only(heading_sigma_deg=float(d.get("heading_sigma_deg", 0.01)),
+                                   plate_scale="estimate" if scales else "nominal")
     if fast:  # Monte Carlo: the stated corner sigma, no outlier rounds
         s.corner_sigma = float(d.get("corner_sigma_px", 0.1))
         s.max_rounds = 1

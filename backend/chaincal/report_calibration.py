@@ -240,10 +240,9 @@ def _section_result(w: ReportWriter, result: Mapping[str, Any], sign_off: Mappin
         w.para(_difference_comment(diff), color="darkred")
     sg, where = _solution_sigma(result)
     if sg:
-        w.table(["uncertainty of H_ccs_rcs, sigma (1 s.d.)", "x", "y", "z"],
-                [["translation mm (CCS axes)", *(_f(v, 3) for v in sg["translation_mm"])],
-                 ["rotation deg (CCS axes)", *(_f(v, 4) for v in sg["rotation_deg"])]], align="lrrr")
+        _sigma_table(w, sg)
         w.para(f"sigma {where}.")
+        _sigma_covers(w, result, sg)
     else:
         w.kv([("sigma per axis", where)])
     w.heading("Checks", 2)
@@ -277,6 +276,37 @@ def _difference_comment(diff: Mapping[str, Any]) -> str:
             "explains. The sequential chain uses one image per link and the mean of the captures; a difference this "
             "large points to a weak link or a capture that disagrees (see the checks, the chain links and the "
             "residuals) rather than to noise.")
+
+
+def _sigma_table(w: ReportWriter, sg: Mapping[str, Any]) -> None:
+    """1-sigma and the expanded uncertainty (k = 2) of H_ccs_rcs (CCS axes) and, when the result
+    has it, of H_rcs_ccs (RCS axes)."""
+    k = float(sg.get("coverage_factor") or 2.0)
+    rows = []
+    for label, s3 in (("H_ccs_rcs, CCS axes", sg), ("H_rcs_ccs, RCS axes", sg.get("H_rcs_ccs"))):
+        if not s3:
+            continue
+        rows += [[f"{label}: translation mm", *(_f(v, 3) for v in s3["translation_mm"]),
+                  *(_f(k * v, 3) for v in s3["translation_mm"])],
+                 [f"{label}: rotation deg", *(_f(v, 4) for v in s3["rotation_deg"]),
+                  *(_f(k * v, 4) for v in s3["rotation_deg"])]]
+    w.table(["uncertainty", "sigma x", "y", "z", f"U (k={k:g}) x", "y", "z"], rows, align="lrrrrrr")
+
+
+def _sigma_covers(w: ReportWriter, result: Mapping[str, Any], sg: Mapping[str, Any]) -> None:
+    """What the sigma includes, the defaults it used and the term that dominates it."""
+    terms = [t.removeprefix("systematic: ") for t in (sg.get("terms") or []) if str(t).startswith("systematic")]
+    if sg.get("includes_systematic") and terms:
+        w.para("The sigma includes the random measurement noise (corners, tracker, robot readings) and the "
+               "systematic terms " + ", ".join(terms) + ".")
+    else:
+        w.para("The sigma covers the random measurement noise only: systematic errors (print scale, floor "
+               "tilt, camera intrinsics) are not included.", color="darkred")
+    if sg.get("defaults_used"):
+        w.para("Documented defaults were used for: " + ", ".join(sg["defaults_used"]) + " (docs/adjustment.md).")
+    adv = (((result.get("adjusted") or {}).get("budget") or {}).get("advice") or {})
+    if adv.get("text"):
+        w.para("What cuts it: " + adv["text"] + ".")
 
 
 def _section_inputs(w: ReportWriter, result: Mapping[str, Any]) -> None:

@@ -17,10 +17,20 @@ from .geometry import Rz_deg, make_H
 # --------------------------------------------------------------------------------------------
 # Robot pose
 # --------------------------------------------------------------------------------------------
+def tilt_rotation(yaw_deg: float, pitch_deg: float = 0.0, roll_deg: float = 0.0) -> np.ndarray:
+    """``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (3, 3): the robot's orientation in the levelled TCS."""
+    p, r = np.radians(pitch_deg), np.radians(roll_deg)
+    Ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    Rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    return Rz_deg(yaw_deg) @ Ry @ Rx
+
+
 def robot_pose_from_reflector(reflector_tcs: np.ndarray, yaw_deg: float,
-                              reflector_rcs: np.ndarray) -> np.ndarray:
-    """``H_tcs_rcs = [Rz(yaw) | reflector_tcs - Rz(yaw) @ reflector_rcs]`` (zero roll and pitch)."""
-    R = Rz_deg(yaw_deg)
+                              reflector_rcs: np.ndarray, pitch_deg: float = 0.0,
+                              roll_deg: float = 0.0) -> np.ndarray:
+    """``H_tcs_rcs = [R | reflector_tcs - R @ reflector_rcs]`` with ``R = Rz(yaw) Ry(pitch) Rx(roll)``
+    (roll and pitch zero unless an IMU reads them)."""
+    R = tilt_rotation(yaw_deg, pitch_deg, roll_deg)
     return make_H(R, np.asarray(reflector_tcs, float) - R @ np.asarray(reflector_rcs, float))
 
 
@@ -106,4 +116,5 @@ def robot_pose(reading: PoseReading, reflector_rcs, heading: HeadingAlignment | 
         if heading is None:
             raise ConsistencyError("imu_yaw_deg needs a heading_alignment block", field=f"{field}.imu_yaw_deg")
         yaw = reading.imu_yaw_deg + heading.offset_deg
-    return robot_pose_from_reflector(np.array(reading.reflector_tcs), yaw, np.array(reflector_rcs))
+    return robot_pose_from_reflector(np.array(reading.reflector_tcs), yaw, np.array(reflector_rcs),
+                                     reading.imu_pitch_deg or 0.0, reading.imu_roll_deg or 0.0)

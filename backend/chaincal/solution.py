@@ -57,10 +57,11 @@ def _finite_H(H) -> bool:
     return a.shape == (4, 4) and bool(np.all(np.isfinite(a)))
 
 
-def adjusted_sigma(adjusted: dict | None) -> dict | None:
-    """``{"translation_mm": [3], "rotation_deg": [3]}`` of the adjusted H_ccs_rcs, or None."""
+COVERAGE_K = 2.0  # expanded uncertainty U = k sigma (GUM, about 95 %)
+
+
+def _axes_sigma(sg) -> dict | None:
     try:
-        sg = adjusted["sigmas"]["H_ccs_rcs"]
         out = {k: [float(v) for v in sg[k]] for k in ("translation_mm", "rotation_deg")}
     except (KeyError, TypeError, ValueError):
         return None
@@ -69,12 +70,40 @@ def adjusted_sigma(adjusted: dict | None) -> dict | None:
     return out
 
 
+def adjusted_sigma(adjusted: dict | None) -> dict | None:
+    """The delivered uncertainty of the adjustment, or None.
+
+    ``{"translation_mm": [3], "rotation_deg": [3]}`` of H_ccs_rcs along the CCS axes, plus
+    ``H_rcs_ccs`` (the same for the camera pose in the robot frame, along the RCS axes),
+    ``includes_systematic``, ``terms`` (the budget groups the sigma includes), ``defaults_used``
+    (inputs taken from documented defaults), ``coverage_factor`` k and ``expanded`` (k sigma of
+    both, about 95 %).
+    """
+    try:
+        out = _axes_sigma(adjusted["sigmas"]["H_ccs_rcs"])
+    except (KeyError, TypeError):
+        return None
+    if out is None:
+        return None
+    inv = _axes_sigma((adjusted.get("sigmas") or {}).get("H_rcs_ccs") or {})
+    cov = adjusted.get("covariance") or {}
+    out["H_rcs_ccs"] = inv
+    out["includes_systematic"] = bool(cov.get("includes_systematic"))
+    out["terms"] = list(cov.get("terms") or [])
+    out["defaults_used"] = list((adjusted.get("uncertainty_inputs") or {}).get("defaults_used") or [])
+    out["coverage_factor"] = COVERAGE_K
+    out["expanded"] = {"H_ccs_rcs": {k: [COVERAGE_K * v for v in out[k]] for k in ("translation_mm", "rotation_deg")},
+                       "H_rcs_ccs": ({k: [COVERAGE_K * v for v in inv[k]] for k in inv} if inv else None)}
+    return out
+
+
 def choose_solution(adjusted: dict | None, preference: str, n_captures: int = 2) -> tuple[str, str]:
     """(``"adjusted"`` or ``"sequential"``, one sentence why).
 
-    The adjusted solution when it converged with a finite solution and uncertainty and the bundle
-    has two or more robot captures; with a single capture the adjustment is not reliably more
-    accurate than the sequential chain (docs/decisions.md), so the sequential one stays.
+    The adjusted solution when it converged with a finite solution and uncertainty, with one robot
+    capture too: its covariance (with the systematic terms) describes it, not the sequential
+    chain, whose error against it was up to 108 (squared Mahalanobis distance) on rendered real
+    cells (docs/decisions.md).
     """
     if preference == "sequential":
         return "sequential", "the bundle's settings ask for the sequential solution (settings.solution)"
@@ -87,8 +116,9 @@ def choose_solution(adjusted: dict | None, preference: str, n_captures: int = 2)
     if not _finite_H(adjusted.get("H_ccs_rcs")) or adjusted_sigma(adjusted) is None:
         return "sequential", "the joint adjustment gave no finite solution or uncertainty"
     if n_captures < 2:
-        return "sequential", ("with a single robot capture the joint adjustment is not reliably more accurate "
-                              "than the sequential chain, so the paper's solution is kept (sigma from the adjustment)")
+        return "adjusted", ("the joint adjustment converged; with a single robot capture too it is the solution "
+                            "its covariance (systematic terms included) describes, and on rendered scenes it was "
+                            "as accurate as the sequential chain with systematic errors and more accurate without")
     return "adjusted", ("the joint adjustment converged and its checks pass; it uses every corner, nest "
                         "and pose reading at once and is more accurate than the sequential chain")
 
@@ -132,8 +162,32 @@ def _evaluate(result: dict, bundle: Bundle, heading, cs: ck.CheckSettings) -> li
     result["sequential"]["evaluation_summary"] = accuracy_summary([p["e_perp_mm"] for p in seq],
                                                                   [p["e_px"] for p in seq])
     cams = [bundle.cameras[bundle.shot_camera(s)].model_obj() for s in bundle.evaluation.shots]
-    return ck.evaluation_checks(H, evaluation_shots(bundle, heading), cams, p_tcs, cs.shot_offset_frac,
-                                cs.shot_max_e_perp_mm)
+    shots = evaluation_shots(bundle, heading)
+    out = ck.evaluation_checks(H, shots, cams, p_tcs, cs.shot_offset_frac, cs.shot_max_e_perp_mm)
+    if all(c.status == "pass" for c in out):
+        cons = _consistency(result, bundle, H, shots, cams, p_tcs, cs)
+        out += [cons] if cons is not None else []
+    return out
+
+
+def _consistency(result: dict, bundle: Bundle, H, shots, cams, p_tcs, cs: ck.CheckSettings):
+    """``evaluation.consistency`` of the shots against the adjustment's covariance (None without it)."""
+    from .consistency import sigma_consistency_check
+
+    adj = result.get("adjusted")
+    if not adj or "error" in adj or not adj.get("converged"):
+        return None
+    try:
+        C = np.asarray(adj["covariance"]["H_ccs_rcs"]["matrix"], float)
+    except (KeyError, TypeError, ValueError):
+        return None
+    if C.shape != (6, 6) or not np.all(np.isfinite(C)):
+        return None
+    inputs = adj.get("uncertainty_inputs") or {}
+    tilt = float(((inputs.get("floor_tilt_sigma_deg") or {}).get("value")) or 0.0)
+    heading = float((adj.get("settings") or {}).get("heading_sigma_deg") or 0.01)
+    return sigma_consistency_check(H, C, shots, cams, p_tcs, np.asarray(bundle.robot.reflector_rcs, float),
+                                   tilt, heading, cs.shot_pick_sigma_px, adj["covariance"].get("terms") or [])
 
 
 def sanitize(doc: Any, path: str = "", found: list[str] | None = None) -> Any:

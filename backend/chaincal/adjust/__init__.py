@@ -60,6 +60,7 @@ from .observations import Observations, observations
 from .report import report
 from .settings import AXES, AXIS_UNITS, AdjustSettings, tracker_sigma_mm
 from .solve import adjust_rounds
+from .systematic import resolve_tilt, uncertainty_inputs
 
 __all__ = ["AdjustSettings", "AdjustedProblem", "adjust_result", "adjusted_problem", "one_blas_thread", "tracker_sigma_mm", "AXES", "AXIS_UNITS"]
 
@@ -94,7 +95,7 @@ AUTO_CERTIFICATE = ("settings.plate_scale is auto: with certificate nests the ch
 def _resolve_plate_scale(s: AdjustSettings, bundle: Bundle) -> AdjustSettings:
     """``s`` with ``plate_scale`` "estimate" or "nominal": None takes the bundle's setting,
     "auto" estimates with nest stereo and holds with certificate nests (``plate_scale_reason``)."""
-    mode = s.plate_scale or (bundle.settings.plate_scale if bundle.settings else "nominal")
+    mode = s.plate_scale or (bundle.settings.plate_scale if bundle.settings else "estimate")
     if mode not in ("auto", "estimate", "nominal"):
         raise ValueError(f"AdjustSettings.plate_scale is {mode!r}; use 'auto', 'estimate' or 'nominal'")
     reason = s.plate_scale_reason
@@ -128,7 +129,7 @@ def adjust_result(bundle: Bundle, result: dict, settings: AdjustSettings | None 
     with one_blas_thread():
         a = adjusted_problem(bundle, result, settings)
         return report(a.problem, a.x, a.lsq, result, a.observations.flags, a.settings, a.n_iter,
-                      dict(bundle.plates), a.observations.scale_test)
+                      dict(bundle.plates), a.observations.scale_test, a.inputs)
 
 
 @dataclasses.dataclass
@@ -143,6 +144,7 @@ class AdjustedProblem:
     observations : the :class:`.observations.Observations` it was built from (flags, scales).
     settings : the resolved :class:`AdjustSettings`.
     lsq : the final least-squares result; ``n_iter`` the residual evaluations in all.
+    inputs : where the systematic terms' sigmas came from (:func:`.systematic.uncertainty_inputs`).
     """
 
     problem: Problem
@@ -151,6 +153,7 @@ class AdjustedProblem:
     settings: AdjustSettings
     lsq: object
     n_iter: int
+    inputs: dict | None = None
 
 
 def adjusted_problem(bundle: Bundle, result: dict, settings: AdjustSettings | None = None) -> AdjustedProblem:
@@ -163,7 +166,11 @@ def adjusted_problem(bundle: Bundle, result: dict, settings: AdjustSettings | No
     s = settings or AdjustSettings()
     if s.jacobian not in ("analytic", "finite-difference"):
         raise ValueError(f"AdjustSettings.jacobian is {s.jacobian!r}; use 'analytic' or 'finite-difference'")
+    if s.intrinsics not in ("consider", "exact"):
+        raise ValueError(f"AdjustSettings.intrinsics is {s.intrinsics!r}; use 'consider' or 'exact'")
     s = _resolve_plate_scale(s, bundle)
-    obs = observations(bundle, result, s)
+    inputs = uncertainty_inputs(bundle, s)
+    s = resolve_tilt(s, inputs)
+    obs = observations(bundle, result, s, inputs)
     prob, x, res, n_iter = adjust_rounds(obs, s)
-    return AdjustedProblem(prob, x, obs, s, res, n_iter)
+    return AdjustedProblem(prob, x, obs, s, res, n_iter, inputs)

@@ -7,7 +7,7 @@ Parameter blocks (each a slice of the parameter vector ``x``, see :class:`Proble
 * ``tracker`` (6): ``H_p0_tcs``,
 * ``X`` (6): ``H_ccs_rcs``, the calibration,
 * ``robot:<k>`` (4 or 6): ``H_tcs_rcs`` of capture ``k`` as [d yaw rad, dx, dy, dz mm] (+ [pitch,
-  roll] rad when ``robot_tilt_sigma_deg > 0``).
+  roll] rad when a capture has a tilt prior: the floor tilt, ``robot_tilt_sigma_deg``, or IMU roll/pitch).
 * ``scale:<p>`` (1): the print-scale factor of plate ``p`` (printed / nominal size) minus its
   prior value, for the plates whose scale is estimated (:class:`PlateScale`); the plate's corners
   are ``factor * nominal`` about the plate origin, in the plate plane. Each has a prior row
@@ -54,6 +54,7 @@ class Corners:
     index: int  # chain image index or capture index
     group: str  # budget group
     keep: np.ndarray = None  # (n,) bool
+    camera: str = ""  # camera name (its intrinsics are consider parameters ``intr:<camera>:<k>``)
 
     def __post_init__(self):
         if self.keep is None:
@@ -79,6 +80,10 @@ class Capture:
     sigma_refl: float
     H0: np.ndarray  # start H_tcs_rcs
     active: bool = True
+    tilt0: tuple[float, float] = (0.0, 0.0)  # (pitch, roll) [rad] the pose is read with (IMU or 0)
+    tilt_sigma: float = 0.0  # prior sigma [rad] of this pose's own roll/pitch (0: held at tilt0)
+    tilt_held: float = 0.0  # sigma [rad] of the held roll/pitch (consider ``tilt_pitch:<k>``)
+    imu_tilt: bool = False  # roll/pitch read by an IMU: the floor's common tilt does not apply
 
 
 @dataclass
@@ -112,11 +117,14 @@ class PlateScale:
         Measured: its measured sigma. Unmeasured: ``plate_scale_ppm`` of the settings ``s``; when
         the scales are estimated (``s.plate_scale == "estimate"``) but this plate is not
         observable, at least its prior sigma: nothing narrowed what a print is known to be.
-        Insignificant: at least the posterior sigma the data gave.
+        Insignificant: the prior sigma (at least the posterior the data gave): held at the prior,
+        its error is what was known of the print before the adjustment (with the posterior
+        instead, real prints 2-3 posterior sigma off made the delivered sigma optimistic, a
+        squared Mahalanobis distance of 56 in rendered Scene B seed 0).
         """
         sig = self.prior_sigma if self.measured else s.plate_scale_ppm * 1e-6
         if self.insignificant:
-            return max(sig, self.sigma_if_estimated or 0.0)
+            return max(sig, self.prior_sigma, self.sigma_if_estimated or 0.0)
         if s.plate_scale == "estimate":
             sig = max(sig, self.prior_sigma)
         return sig
@@ -154,7 +162,7 @@ class Problem:
         self.refl_rcs = refl_rcs
         self.starts = starts  # block name -> H0
         self.consider = consider  # (name, kind, sigma in internal units)
-        self.tilt = s.robot_tilt_sigma_deg > 0
+        self.tilt = any(c.tilt_sigma > 0 for c in captures if c.active)
         self.slices: dict[str, slice] = {}
         n = 0
         for p in plates:
@@ -237,8 +245,11 @@ class Problem:
         q = x[self.slices[f"robot:{c.index}"]]
         H0 = self.starts[f"robot:{c.index}"]
         yaw = math.atan2(H0[1, 0], H0[0, 0]) + q[0]
-        pitch = (q[4] if self.tilt else 0.0) + cons.get("robot_pitch", 0.0)
-        roll = (q[5] if self.tilt else 0.0) + cons.get("robot_roll", 0.0)
+        common = 0.0 if c.imu_tilt else 1.0  # the floor's common tilt (consider parameter)
+        pitch = (c.tilt0[0] + (q[4] if self.tilt else 0.0) + common * cons.get("robot_pitch", 0.0)
+                 + cons.get(f"tilt_pitch:{c.index}", 0.0))
+        roll = (c.tilt0[1] + (q[5] if self.tilt else 0.0) + common * cons.get("robot_roll", 0.0)
+                + cons.get(f"tilt_roll:{c.index}", 0.0))
         L = np.eye(3)
         if "level_x" in cons or "level_y" in cons:
             L = Rx(cons.get("level_x", 0.0)) @ Ry(cons.get("level_y", 0.0))
@@ -257,7 +268,23 @@ class Problem:
         P[f"plate:{self.ref}"] = np.eye(4)
         return P
 
+    def camera(self, b: Corners, cons: dict) -> CameraModel:
+        """The camera of corners ``b``, its intrinsics moved by the consider parameters
+        ``intr:<camera>:<k>`` (OpenCV's stdDeviationsIntrinsics order: fx, fy, cx, cy, dist...)."""
+        pre = f"intr:{b.camera}:"
+        dv = [(int(k[len(pre):]), v) for k, v in cons.items() if k.startswith(pre) and v != 0.0]
+        if not dv:
+            return b.cam
+        K, dist = b.cam.K.copy(), b.cam.dist.copy()
+        for k, v in dv:
+            if k < 4:
+                K[(0, 1, 0, 1)[k], (0, 1, 2, 2)[k]] += v
+            else:
+                dist[k - 4] += v
+        return CameraModel(K, dist, b.cam.width, b.cam.height)
+
     def _corner_term(self, x, b: Corners, cons: dict, P: dict, robots: dict, jac: bool):
+        cam = self.camera(b, cons)
         obj0 = b.obj[b.keep] * (1.0 + cons.get(f"scale:{b.plate}", 0.0))
         obj = obj0 * self.scale_factor(x, b.plate)
         d: dict[str, np.ndarray] = {}
@@ -292,8 +319,8 @@ class Problem:
                 d["tracker"] = A2 @ _inv(H_t, x[self.slices["tracker"]], q0)
                 M = A2 @ H_t[:3, :3].T  # d pc / d q0
         if not jac:
-            return (project(b.cam, pc) - b.px[b.keep]).reshape(-1), None
-        uv, duv = project(b.cam, pc, jac=True)
+            return (project(cam, pc) - b.px[b.keep]).reshape(-1), None
+        uv, duv = project(cam, pc, jac=True)
         if b.plate != self.ref:
             name = f"plate:{b.plate}"
             d[name] = M @ _inv(H_p, x[self.slices[name]], obj)
@@ -341,7 +368,10 @@ class Problem:
             r = np.array([wrap_rad(yaw - math.radians(c.yaw_deg) + cons.get("yaw_bias", 0.0))])
             d = np.zeros((1, nr)); d[0, 0] = 1.0
             return r, ({name: d} if jac else None)
-        r = np.array([pitch, roll])  # tilt prior
+        common = 0.0 if c.imu_tilt else 1.0  # tilt prior: the pose's own part, about its reading
+        x4 = pitch - c.tilt0[0] - common * cons.get("robot_pitch", 0.0) - cons.get(f"tilt_pitch:{c.index}", 0.0)
+        x5 = roll - c.tilt0[1] - common * cons.get("robot_roll", 0.0) - cons.get(f"tilt_roll:{c.index}", 0.0)
+        r = np.array([x4, x5])
         d = np.zeros((2, nr)); d[0, 4] = d[1, 5] = 1.0
         return r, ({name: d} if jac else None)
 
@@ -356,7 +386,7 @@ class Problem:
             return math.radians(self.s.heading_sigma_deg)
         if kind == "scale_prior":
             return obj.prior_sigma
-        return math.radians(self.s.robot_tilt_sigma_deg)
+        return max(obj.tilt_sigma, 1e-8)  # tilt prior of a capture [rad]
 
     def evaluate(self, x, cvec=None, unweighted=False, jac=False):
         """Residuals (m,) and, with ``jac``, the Jacobian as a list of (rows, block, (k, 6|4) array)."""
@@ -436,6 +466,8 @@ class Problem:
                 name = "tracker registration"
             elif kind == "scale_prior":
                 name = "plate scale prior"
+            elif kind == "tilt":
+                name = "floor tilt (per pose, estimated)"
             else:
                 name = "robot pose readings"
             g.setdefault(name, []).extend(range(sl.start, sl.stop))

@@ -21,6 +21,7 @@ from ..geometry import CameraModel, inv_H, make_H, mean_pose, pose_difference, r
 from .lie import Rz, project, yaw_deg
 from .model import Capture, Corners, Nest, PlateScale
 from .settings import AdjustSettings, tracker_sigma_mm
+from .systematic import capture_tilt, intrinsics_consider, resolve_tilt, tilt_consider, uncertainty_inputs
 
 
 @dataclass
@@ -53,8 +54,13 @@ class Observations:
         return out
 
 
-def observations(bundle: Bundle, result: dict, s: AdjustSettings) -> Observations:
-    """Observation blocks, start values and consider terms of ``result`` (sequential) for ``bundle``."""
+def observations(bundle: Bundle, result: dict, s: AdjustSettings, inputs: dict | None = None) -> Observations:
+    """Observation blocks, start values and consider terms of ``result`` (sequential) for
+    ``bundle``; ``inputs`` (:func:`.systematic.uncertainty_inputs`, computed when None) the
+    cameras' standard deviations and the tilt sigmas."""
+    if inputs is None:
+        inputs = uncertainty_inputs(bundle, s)
+    s = resolve_tilt(s, inputs)
     co = result["calibration_object"]
     ref = co["reference_plate"]
     specs = dict(bundle.plates)
@@ -83,7 +89,7 @@ def observations(bundle: Bundle, result: dict, s: AdjustSettings) -> Observation
             sig = max(float(l["rms_px"][p]) / math.sqrt(2), s.corner_sigma_floor_px)
             corners.append(Corners("chain", l["image"], p, cams[l["camera"]], ids, specs[p].corners_mm()[ids],
                                    np.asarray(det["corners_px"], float).reshape(-1, 2), sig, j,
-                                   f"chain link {pair}"))
+                                   f"chain link {pair}", camera=l["camera"]))
     H_p0_tcs = np.array(co["H_p0_tcs"], float)
     starts["tracker"] = H_p0_tcs
     nests = []
@@ -104,8 +110,10 @@ def observations(bundle: Bundle, result: dict, s: AdjustSettings) -> Observation
         rp = bundle.captures[k].robot_pose
         if rp.reflector_tcs is not None:
             refl = np.array(rp.reflector_tcs, float)
+        tilt0, tilt_sigma, tilt_held, imu = capture_tilt(rp, s, inputs)
         captures.append(Capture(k, c["image"], refl, yaw_deg(T), tracker_sigma_mm(refl, s),
-                                make_H(Rz(math.radians(yaw_deg(T))), T[:3, 3])))
+                                make_H(Rz(math.radians(yaw_deg(T))), T[:3, 3]), tilt0=tilt0,
+                                tilt_sigma=tilt_sigma, tilt_held=tilt_held, imu_tilt=imu))
         p = c["plate"]
         starts[f"robot:{k}"] = captures[-1].H0
         det = c["detection"]
@@ -113,7 +121,7 @@ def observations(bundle: Bundle, result: dict, s: AdjustSettings) -> Observation
         corners.append(Corners("capture", c["image"], p, cams[c["camera"]], ids, specs[p].corners_mm()[ids],
                                np.asarray(det["corners_px"], float).reshape(-1, 2),
                                max(float(c["rms_px"]) / math.sqrt(2), s.corner_sigma_floor_px), k,
-                               "robot captures"))
+                               "robot captures", camera=c["camera"]))
         if p in H_p_p0:
             Xs.append(np.array(c["H_ccs_pn"], float) @ H_p_p0[p] @ H_p0_tcs @ T)
     starts["X"] = Xs[0] if len(Xs) == 1 else mean_pose(np.array(Xs))
@@ -123,9 +131,10 @@ def observations(bundle: Bundle, result: dict, s: AdjustSettings) -> Observation
 
     # ---- consider parameters (systematic terms): (name, group, sigma internal)
     consider = []
-    if s.robot_tilt_systematic_deg > 0:
-        consider += [("robot_roll", "systematic: robot roll/pitch", math.radians(s.robot_tilt_systematic_deg)),
-                     ("robot_pitch", "systematic: robot roll/pitch", math.radians(s.robot_tilt_systematic_deg))]
+    if (s.robot_tilt_systematic_deg or 0) > 0 and not all(c.imu_tilt for c in captures):
+        sg = math.radians(s.robot_tilt_systematic_deg)
+        consider += [("robot_roll", "systematic: floor tilt (common to the poses)", sg),
+                     ("robot_pitch", "systematic: floor tilt (common to the poses)", sg)]
     if s.tracker_levelling_deg > 0:
         consider += [("level_x", "systematic: tracker levelling", math.radians(s.tracker_levelling_deg)),
                      ("level_y", "systematic: tracker levelling", math.radians(s.tracker_levelling_deg))]
@@ -136,6 +145,7 @@ def observations(bundle: Bundle, result: dict, s: AdjustSettings) -> Observation
         hs = max(float(ha.get("rms_deg", 0.0)), s.heading_sigma_deg) / math.sqrt(n_r)
     if hs:
         consider.append(("yaw_bias", "systematic: heading offset", math.radians(hs)))
+    consider += tilt_consider(captures) + intrinsics_consider(inputs, {b.camera for b in corners})
     measured = bundle.plate_scale or {}
     scales = {p: (PlateScale(p, measured[p].factor, measured[p].sigma, True) if p in measured
                   else PlateScale(p, 1.0, s.plate_scale_prior_ppm * 1e-6))

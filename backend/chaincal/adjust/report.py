@@ -14,6 +14,7 @@ import numpy as np
 
 from ..geometry import inv_H, pose_difference, transform_points
 from .lie import _D, inverse_jacobian, project
+from .advice import advice
 from .model import Problem
 from .scale import scale_block, scale_checks
 from .settings import AXES, AXIS_UNITS, AdjustSettings
@@ -28,10 +29,11 @@ def random_covariance(Ninv: np.ndarray, prob: Problem) -> np.ndarray:
 
 
 def report(prob: Problem, x, res, result, flags, s: AdjustSettings, n_iter, plates=None,
-           scale_test: dict | None = None) -> dict:
+           scale_test: dict | None = None, inputs: dict | None = None) -> dict:
     """The ``adjusted`` block (see :func:`chaincal.adjust.adjust_result`) of the solution ``x``;
     ``plates`` (name -> PlateSpec) names the sizes to measure in the print-scale check,
-    ``scale_test`` is the significance test of the estimated scales (or None)."""
+    ``scale_test`` is the significance test of the estimated scales (or None), ``inputs`` what
+    the systematic terms were taken from (:func:`.systematic.uncertainty_inputs`)."""
     J = jacobian(prob, x)
     N = J.T @ J
     Ninv = np.linalg.inv(N)
@@ -89,13 +91,16 @@ def report(prob: Problem, x, res, result, flags, s: AdjustSettings, n_iter, plat
             "H_rcs_ccs": cov_doc(G @ C_tot @ G.T, "RCS", desc_r),
             "random": {"H_ccs_rcs": C_rand.tolist(), "H_rcs_ccs": (G @ C_rand @ G.T).tolist()},
             "includes_systematic": bool(prob.consider),
+            "terms": [name for name, _, _ in budget],
         },
         "sigmas": {"H_ccs_rcs": sig(C_tot), "H_rcs_ccs": sig(G @ C_tot @ G.T),
                    "translation_mm": sig(C_tot)["translation_mm"], "rotation_deg": sig(C_tot)["rotation_deg"],
                    "frame": "translation_mm and rotation_deg: H_ccs_rcs, CCS axes"},
         "budget": {"axes": AXES, "units": AXIS_UNITS,
                    "note": "sigma: square root of the group's share of the variance; shares add up to the total",
-                   "groups": budget_doc, "systematic_terms": sens_out},
+                   "groups": budget_doc, "systematic_terms": sens_out,
+                   "advice": advice(budget, C_tot, inputs or {})},
+        "uncertainty_inputs": inputs,
         "outliers": outliers,
         "plate_scale": plate_scale,
         "plate_scale_test": scale_test,
@@ -125,7 +130,7 @@ def _budget(prob: Problem, x, J: np.ndarray, A: np.ndarray):
     sens_out = {}
     groups, C_sys = consider_covariance(prob.consider, A, J.T @ consider_jacobian(prob, x))
     for cname, grp, sig, S in groups:
-        sens_out[cname] = {"sigma": float(sig), "effect_of_1_sigma": (S * sig).tolist()}
+        sens_out[cname] = {"sigma": float(sig), "group": grp, "effect_of_1_sigma": (S * sig).tolist()}
     by_group: dict[str, np.ndarray] = {}
     for cname, grp, sig, S in groups:
         by_group[grp] = by_group.get(grp, 0) + np.outer(S, S) * sig**2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -24,8 +25,22 @@ class AdjustSettings:
         k = 2). Applies per coordinate to nests and robot reflector readings.
     nest_certificate_sigma_mm : sigma of the nest centres in P0 (certificate), added in quadrature.
     heading_sigma_deg : sigma of a robot heading reading.
-    robot_tilt_sigma_deg : random roll/pitch of each robot pose (0: hard zero roll/pitch).
-    robot_tilt_systematic_deg, plate_scale_ppm, tracker_levelling_deg,
+    robot_tilt_sigma_deg : roll/pitch of each robot pose, estimated per capture with this prior
+        sigma [deg]. None (default): the floor's per-pose part ``floor_tilt_sigma_deg / sqrt 2``
+        (or the IMU's sigma for poses with IMU roll/pitch). 0: held at their reading (0, or the
+        IMU's), that sigma then a consider parameter per capture; holding them is accurate on a
+        flat floor but amplifies a real per-pose tilt about 10 times into the calibration's
+        rotation (docs/decisions.md).
+    robot_tilt_systematic_deg : roll/pitch common to every capture [deg] (a consider parameter:
+        it cannot be told from the calibration's rotation). None: the floor's common part,
+        ``floor_tilt_sigma_deg / sqrt 2``.
+    floor_tilt_sigma_deg : the floor's tilt at the robot poses [deg] per horizontal axis; None:
+        the bundle's ``robot.floor_tilt_sigma_deg``, else ``DEFAULT_FLOOR_TILT_DEG``. Poses with
+        IMU roll/pitch (``robot_pose.imu_roll_deg``) use those with the IMU's sigma instead.
+    intrinsics : ``"consider"`` (every camera's intrinsics carry their standard deviations,
+        ``cameras.<name>.std_deviations`` or the default of :func:`default_std_deviations`, as
+        consider parameters common to all images of that camera) or ``"exact"``.
+    plate_scale_ppm, tracker_levelling_deg,
     heading_offset_sigma_deg : systematic terms (common to all captures / plates), propagated
         linearly and added to the covariance; 0 leaves them out. ``heading_offset_sigma_deg``
         ``None`` takes it from the heading alignment when the bundle has one.
@@ -40,7 +55,7 @@ class AdjustSettings:
     plate_scale : ``"estimate"`` (a print-scale factor per plate, estimated where the data make
         it observable, docs/adjustment.md), ``"nominal"`` (every plate held at its nominal or
         measured size), ``"auto"`` (estimate with nest stereo, nominal with certificate nests) or
-        None: the bundle's ``settings.plate_scale`` (default ``"nominal"``). The adjustment's
+        None: the bundle's ``settings.plate_scale`` (default ``"estimate"``). The adjustment's
         ``settings`` report the resolved mode, ``plate_scale_reason`` why.
     plate_scale_reason : set by :func:`chaincal.adjust.adjust_result` when ``"auto"`` resolved.
     plate_scale_significance : test the estimated factors against their priors (held when no
@@ -65,8 +80,10 @@ class AdjustSettings:
     tracker_coverage_k: float = 2.0
     nest_certificate_sigma_mm: float = 0.0
     heading_sigma_deg: float = 0.01
-    robot_tilt_sigma_deg: float = 0.0
-    robot_tilt_systematic_deg: float = 0.0
+    robot_tilt_sigma_deg: float | None = None
+    robot_tilt_systematic_deg: float | None = None
+    floor_tilt_sigma_deg: float | None = None
+    intrinsics: str = "consider"
     plate_scale_ppm: float = 0.0
     tracker_levelling_deg: float = 0.0
     heading_offset_sigma_deg: float | None = None
@@ -85,6 +102,30 @@ class AdjustSettings:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def random_only(cls, **kw) -> "AdjustSettings":
+        """Settings of an ideal cell: no floor tilt (hard zero roll/pitch), exact intrinsics, no
+        systematic terms (the planner's Monte Carlo and the tests of the random part)."""
+        base = dict(floor_tilt_sigma_deg=0.0, robot_tilt_systematic_deg=0.0, intrinsics="exact",
+                    plate_scale="nominal")
+        return cls(**{**base, **kw})
+
+
+DEFAULT_FLOOR_TILT_DEG = 0.05  # a good factory floor (docs/adjustment.md)
+DEFAULT_IMU_TILT_SIGMA_DEG = 0.02  # roll/pitch of an industrial MEMS IMU at rest
+
+
+def default_std_deviations(K: np.ndarray, n_dist: int, width: int, height: int) -> list[float]:
+    """The intrinsics' standard deviations assumed for a camera whose ``std_deviations`` are not
+    given (OpenCV's stdDeviationsIntrinsics order, 4 + ``n_dist`` values): fx, fy 0.05 % of the
+    focal length, cx, cy 0.02 % of the image diagonal (1.4 px for 5328 x 4608), k1 4e-4, k2 1e-3,
+    p1, p2 4e-5, k3 1e-3, the rational and prism terms 1e-3 -- about twice what the simulated
+    cameras state (``chaincal.simulate.cameras.stated_std_deviations``, of the order
+    calibrateCameraExtended reports for 20-30 tilted views of a good board; docs/adjustment.md)."""
+    diag = math.hypot(width, height)
+    dist = [4e-4, 1e-3, 4e-5, 4e-5, 1e-3] + [1e-3] * 13
+    return [5e-4 * float(K[0][0]), 5e-4 * float(K[1][1]), 2e-4 * diag, 2e-4 * diag] + dist[:n_dist]
 
 
 def tracker_sigma_mm(p_tcs: np.ndarray, s: AdjustSettings) -> float:

@@ -171,16 +171,19 @@ def build_problem(obs: Observations, s: AdjustSettings) -> Problem:
                    obs.starts, obs.all_consider(s), obs.scales)
 
 
-def scale_sigmas(prob: Problem, x: np.ndarray, plates: list[str]) -> dict[str, float]:
-    """Posterior sigma of each estimated plate's print-scale factor (``plates``, in that order)
-    from the normal matrix of ``prob`` (with its priors) at ``x``."""
+def scale_covariance(prob: Problem, x: np.ndarray, plates: list[str]) -> np.ndarray:
+    """Posterior covariance (k, k) of the estimated print-scale factors of ``plates`` (in that
+    order) from the normal matrix of ``prob`` (with its priors) at ``x``."""
     J = jacobian(prob, x)
     Ninv = np.linalg.pinv(J.T @ J)
-    out = {}
-    for p in plates:
-        sl = prob.slices[f"scale:{p}"]
-        out[p] = math.sqrt(max(float(Ninv[sl, sl][0, 0]), 0.0))
-    return out
+    idx = np.array([prob.slices[f"scale:{p}"].start for p in plates], int)
+    return Ninv[np.ix_(idx, idx)]
+
+
+def scale_sigmas(prob: Problem, x: np.ndarray, plates: list[str]) -> dict[str, float]:
+    """Posterior sigma of each estimated plate's print-scale factor (``plates``, in that order)."""
+    C = scale_covariance(prob, x, plates)
+    return {p: math.sqrt(max(float(C[i, i]), 0.0)) for i, p in enumerate(plates)}
 
 
 def decide_scales(obs: Observations, s: AdjustSettings, prob: Problem | None = None,
@@ -235,7 +238,8 @@ def scale_significance(obs: Observations, prob: Problem, x: np.ndarray) -> dict 
     names = [p for p, sc in obs.scales.items() if sc.estimate]
     if not names:
         return None
-    sig = np.maximum(np.array(list(scale_sigmas(prob, x, names).values())), 1e-15)
+    C = scale_covariance(prob, x, names)
+    sig = np.maximum(np.sqrt(np.maximum(np.diag(C), 0.0)), 1e-15)
     z = np.array([prob.scale_factor(x, p) - obs.scales[p].prior for p in names]) / sig
     significant = bool(np.max(np.abs(z)) > SIGNIFICANCE_Z)
     if not significant:

@@ -457,6 +457,23 @@ class ResultSummary(Out):
     finalised: bool
 
 
+class AxisSigma(BaseModel):
+    translation_mm: list[float] = Field(description="1-sigma per axis [mm]")
+    rotation_deg: list[float] = Field(description="1-sigma per axis [deg]")
+
+
+class SolutionSigma(AxisSigma):
+    """The delivered uncertainty (docs/formats.md): H_ccs_rcs along the CCS axes (the fields of
+    :class:`AxisSigma`), H_rcs_ccs along the RCS axes, what it includes, k = 2 expanded."""
+
+    model_config = ConfigDict(extra="allow")
+    H_rcs_ccs: AxisSigma | None = Field(None, description="the camera pose in the robot frame, RCS axes")
+    includes_systematic: bool = Field(False, description="the systematic terms are included")
+    terms: list[str] = Field(default_factory=list, description="the budget groups the sigma includes")
+    defaults_used: list[str] = Field(default_factory=list, description="inputs taken from documented defaults")
+    coverage_factor: float = Field(2.0, description="k of the expanded uncertainty U = k sigma")
+
+
 class ResultDocument(BaseModel):
     """A ``chaincal-result/1`` document (see docs/formats.md for every field)."""
 
@@ -467,8 +484,9 @@ class ResultDocument(BaseModel):
     solution: Literal["adjusted", "sequential"] = Field(
         "sequential", description="Which solution the top-level H_ccs_rcs carries")
     solution_reason: str | None = Field(None, description="One sentence why")
-    solution_sigma: dict[str, list[float]] | None = Field(
-        None, description="translation_mm (3), rotation_deg (3): 1-sigma per axis of H_ccs_rcs")
+    solution_sigma: SolutionSigma | None = Field(
+        None, description="translation_mm (3), rotation_deg (3): 1-sigma per axis of H_ccs_rcs (CCS axes); "
+                          "H_rcs_ccs (RCS axes), includes_systematic, terms, defaults_used, coverage_factor")
     sequential: dict[str, Any] | None = Field(
         None, description="The paper's sequential solution: H_ccs_rcs, H_rcs_ccs, conventions")
     checks: list[CheckOut] = Field(default_factory=list, description="Named plausibility checks")

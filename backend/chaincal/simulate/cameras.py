@@ -43,6 +43,26 @@ def aux_camera(scale: float = 1.0) -> CameraModel:
                           (-8.7, 5.2))
 
 
+def stated_std_deviations(cam: CameraModel, scale: float = 1.0) -> list[float]:
+    """Standard deviations of a simulated camera's intrinsics, as its calibration would state them
+    (OpenCV's stdDeviationsIntrinsics order, 4 + len(dist)): fx, fy 0.025 %, cx, cy 0.6 px at full
+    scale, k1 2e-4, k2 5e-4, p1, p2 2e-5, k3 5e-4 (of the order calibrateCameraExtended reports for
+    20-30 tilted views of a good board)."""
+    dist = [2e-4, 5e-4, 2e-5, 2e-5, 5e-4] + [5e-4] * 9
+    return [2.5e-4 * float(cam.K[0, 0]), 2.5e-4 * float(cam.K[1, 1]), 0.6 * scale, 0.6 * scale] + dist[:len(cam.dist)]
+
+
+def stated_camera(cam: CameraModel, std: list[float], rng: np.random.Generator | None) -> dict:
+    """The camera spec a bundle states: ``cam``'s intrinsics, off by a draw of ``std`` when
+    ``rng`` is given (a calibration's estimate), with ``std_deviations``."""
+    K, dist = cam.K.copy(), cam.dist.copy()
+    if rng is not None:
+        e = rng.normal(0.0, 1.0, len(std)) * np.asarray(std)
+        K[0, 0] += e[0]; K[1, 1] += e[1]; K[0, 2] += e[2]; K[1, 2] += e[3]
+        dist = dist + e[4:4 + len(dist)]
+    return {**CameraModel(K, dist, cam.width, cam.height).to_dict(), "std_deviations": [float(v) for v in std]}
+
+
 def plate_specs(scene: str) -> dict[str, PlateSpec]:
     """Plates of a scene: P0 reference (160 mm), intermediates (240 mm), observed (312 mm).
 

@@ -118,8 +118,11 @@ def _robot_mount(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return H, reflector
 
 
-def _robot_pose_w(pos_xy: np.ndarray, yaw_deg: float) -> np.ndarray:
-    return make_H(Rz_deg(yaw_deg), [pos_xy[0], pos_xy[1], 0.0])
+def _robot_pose_w(pos_xy: np.ndarray, yaw_deg: float, tilt_deg: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """H_w_rcs (4, 4) of the robot at ``pos_xy`` [mm] with heading ``yaw_deg``, tilted by the floor
+    by ``tilt_deg`` = (pitch, roll) [deg]: R = Rz(yaw) Ry(pitch) Rx(roll) about its floor contact."""
+    from ..robot import tilt_rotation
+    return make_H(tilt_rotation(yaw_deg, tilt_deg[0], tilt_deg[1]), [pos_xy[0], pos_xy[1], 0.0])
 
 
 def _base_robot_pose(pn: ScenePlate, H_rcs_ccs: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float]:

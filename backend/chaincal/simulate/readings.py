@@ -80,6 +80,27 @@ class _Readings:
 
 
 @dataclass
+class _Floor:
+    """The floor's tilt at the robot poses: a common (pitch, roll) plus one per pose, each normal
+    with ``sigma_deg / sqrt 2`` per axis (so ``sigma_deg`` per pose in all), from its own stream."""
+
+    rng: np.random.Generator
+    sigma_deg: float = 0.0
+    common: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self):
+        if self.sigma_deg > 0:
+            self.common = tuple(float(v) for v in self.rng.normal(0.0, self.sigma_deg / math.sqrt(2), 2))
+
+    def tilt(self) -> tuple[float, float]:
+        """(pitch, roll) [deg] of the next robot pose."""
+        if self.sigma_deg <= 0:
+            return (0.0, 0.0)
+        per = self.rng.normal(0.0, self.sigma_deg / math.sqrt(2), 2)
+        return (self.common[0] + float(per[0]), self.common[1] + float(per[1]))
+
+
+@dataclass
 class _Setup:
     """What the stages share: output folder, cameras, plates (W), the tracker pose, streams."""
 
@@ -91,6 +112,11 @@ class _Setup:
     rng: _Streams
     read: _Readings
     noise: bool
+    floor: _Floor | None = None
+
+    def tilt(self) -> tuple[float, float]:
+        """(pitch, roll) [deg] the floor gives the next robot pose (zero on a flat floor)."""
+        return self.floor.tilt() if self.floor is not None else (0.0, 0.0)
 
     @property
     def p0(self) -> ScenePlate:

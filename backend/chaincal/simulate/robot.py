@@ -41,13 +41,14 @@ def _captures(st: _Setup, rob: _Robot, captures: int,
     cam_rob, pn, r_robot = st.cam_rob, st.pn, st.rng.robot
     caps, truth_caps, t_rob = [], [], []
     for k in range(max(0, int(captures))):
+        tilt = st.tilt()
         for attempt in range(1000):
             if k == 0 and attempt == 0:
                 xy, yaw = rob.base_xy.copy(), rob.base_yaw
             else:
                 xy = rob.base_xy + r_robot.uniform(-capture_spread_mm, capture_spread_mm, 2)
                 yaw = rob.base_yaw + r_robot.uniform(-5, 5)
-            H_w_rcs = _robot_pose_w(xy, yaw)
+            H_w_rcs = _robot_pose_w(xy, yaw, tilt)
             H_w_ccs = H_w_rcs @ rob.H_rcs_ccs
             if _plate_ok(cam_rob, H_w_ccs, pn, st.plates, (15.0, 60.0)):
                 break
@@ -61,7 +62,7 @@ def _captures(st: _Setup, rob: _Robot, captures: int,
         H_tcs_rcs = st.H_tcs_w @ H_w_rcs
         caps.append({"image": rel, "camera": "robot", "plate": pn.name,
                      "robot_pose": st.read.pose(H_tcs_rcs, rob.reflector_rcs)})
-        truth_caps.append({"image": rel, "H_tcs_rcs": _l(H_tcs_rcs),
+        truth_caps.append({"image": rel, "H_tcs_rcs": _l(H_tcs_rcs), "tilt_deg": list(tilt),
                            "yaw_deg": math.degrees(math.atan2(H_tcs_rcs[1, 0], H_tcs_rcs[0, 0])),
                            "reflector_tcs": _l(transform_points(H_tcs_rcs, rob.reflector_rcs)[0]),
                            "H_ccs_p0": _l(inv_H(H_w_ccs) @ st.p0.H_w_p)})
@@ -126,10 +127,11 @@ def _shots(st: _Setup, rob: _Robot, shots: int, shot_images: bool, home_xy: np.n
         (st.out_dir / "eval").mkdir(parents=True, exist_ok=True)
     shot_list, truth_shots = [], []
     for m in range(int(shots)):
+        tilt = st.tilt()
         for attempt in range(2000):
             xy = home_xy + r_eval.uniform(-600, 600, 2)
             yaw = home_yaw + r_eval.uniform(-12, 12)
-            H_w_rcs = _robot_pose_w(xy, yaw)
+            H_w_rcs = _robot_pose_w(xy, yaw, tilt)
             H_ccs_w = inv_H(H_w_rcs @ rob.H_rcs_ccs)
             p_c = transform_points(H_ccs_w, p_ref_w)
             if 1500 < p_c[0, 2] < 4500 and _in_image(cam_rob, p_c, 0.05):

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import CameraModel, Rz_deg, inv_H, make_H, transform_points
-from .cameras import NEST_OFFSET_MM, aux_camera, print_scales, robot_camera
+from .cameras import NEST_OFFSET_MM, aux_camera, print_scales, robot_camera, stated_camera, stated_std_deviations
 from .layout import _centre, _layout, _nest_camera, _sample_chain_camera
-from .readings import _l, _Readings, _Setup, _Streams
+from .readings import _Floor, _l, _Readings, _Setup, _Streams
 from .render import ScenePlate, render_view
 from .robot import _captures, _evaluation, _heading_alignment, _make_robot
 
@@ -74,14 +74,21 @@ def _truth_frames(scene: str, seed: int, scale: float, noise: bool, H_w_tcs: np.
     return truth
 
 
-def _session_header(scene: str, seed: int, cam_aux: CameraModel, cam_rob: CameraModel,
-                    plates: list[ScenePlate]) -> dict:
+def _stated_cameras(scene: str, seed: int, cams: dict[str, CameraModel], scale: float,
+                    intrinsics_error: bool) -> dict:
+    """The cameras as the bundle states them: with their ``std_deviations`` and, with
+    ``intrinsics_error``, intrinsics off by a draw of them (own stream of the seed)."""
+    rng = np.random.default_rng([int(seed), 21, 0 if scene == "A" else 1]) if intrinsics_error else None
+    return {name: stated_camera(cam, stated_std_deviations(cam, scale), rng) for name, cam in cams.items()}
+
+
+def _session_header(scene: str, seed: int, cameras: dict, plates: list[ScenePlate]) -> dict:
     """The bundle's header: format, name, units, cameras, nominal plates, reference plate."""
     session: dict = {
         "format": BUNDLE_FORMAT,
         "name": f"Scene {scene} seed {seed}",
         "units": {"length": "mm", "angle": "deg"},
-        "cameras": {"aux": cam_aux.to_dict(), "robot": cam_rob.to_dict()},
+        "cameras": cameras,
         "plates": {p.name: p.spec.model_dump(mode="json") for p in plates},
         "reference_plate": plates[0].name,
     }
@@ -199,7 +206,8 @@ def simulate_scene(scene: str, seed: int, out_dir: Path, scale: float = 1.0, cap
                    shots: int = 0, images_per_link: int = 1, nest_stereo: bool = False,
                    imu: bool = False, shot_images: bool = False, noise: bool = True,
                    robot_seed: int | None = None, print_scale: dict[str, float] | None = None,
-                   print_scale_spread: float = 0.0, capture_spread_mm: float = 100.0) -> dict:
+                   print_scale_spread: float = 0.0, capture_spread_mm: float = 100.0,
+                   floor_tilt_deg: float = 0.0, intrinsics_error: bool = False) -> dict:
     """Render a synthetic ``chaincal-bundle/1`` folder of Scene A or B and return the truth.
 
     Parameters
@@ -230,6 +238,13 @@ def simulate_scene(scene: str, seed: int, out_dir: Path, scale: float = 1.0, cap
         (e.g. 0.003), drawn from its own stream of ``seed``.
     capture_spread_mm : half range of the robot position between captures (x and y, uniform);
         a wider spread makes the plates' print scales observable (docs/adjustment.md).
+    floor_tilt_deg : the floor tilts every robot pose (captures and evaluation shots) by a
+        common (pitch, roll) plus one per pose, each normal with ``floor_tilt_deg / sqrt 2`` per
+        axis (own stream); the readings stay those of a level robot, the bundle states
+        ``robot.floor_tilt_sigma_deg``.
+    intrinsics_error : the bundle's intrinsics are a calibration's estimate, off by a draw of the
+        ``std_deviations`` it states (every bundle states them); the images are rendered with the
+        true cameras (``truth.json`` ``cameras_true``).
 
     Returns
     -------
@@ -257,12 +272,18 @@ def simulate_scene(scene: str, seed: int, out_dir: Path, scale: float = 1.0, cap
         p.print_scale = factors[p.name]
     H_w_tcs = _place_tracker(plates, rng.layout)
     heading_offset = float(np.round(rng.imu.uniform(-170, 170), 1)) if imu else 0.0
+    if not (math.isfinite(floor_tilt_deg) and 0.0 <= floor_tilt_deg <= 2.0):
+        raise ValueError(f"floor tilt must be between 0 and 2 deg (got {floor_tilt_deg!r})")
+    floor = _Floor(np.random.default_rng([int(seed), 21, 2 if scene == "A" else 3]), float(floor_tilt_deg))
     st = _Setup(out_dir, cam_aux, cam_rob, plates, inv_H(H_w_tcs), rng,
-                _Readings(rng.track, noise, imu, heading_offset), noise)
+                _Readings(rng.track, noise, imu, heading_offset), noise, floor)
 
     nests_surface, nests_p0 = _reference_nests(st.p0)
     truth = _truth_frames(scene, seed, scale, noise, H_w_tcs, plates, nests_surface, nests_p0)
-    session = _session_header(scene, seed, cam_aux, cam_rob, plates)
+    session = _session_header(scene, seed, _stated_cameras(scene, seed, {"aux": cam_aux, "robot": cam_rob},
+                                                           scale, intrinsics_error), plates)
+    truth["cameras_true"] = {"aux": cam_aux.to_dict(), "robot": cam_rob.to_dict()}
+    truth["floor_tilt"] = {"sigma_deg": float(floor_tilt_deg), "common_deg": list(floor.common)}
 
     session["chain"], truth["chain"], t_chain = _chain_images(st, scene, images_per_link)
     timings["chain_image_s"] = float(np.mean(t_chain))
@@ -278,6 +299,8 @@ def simulate_scene(scene: str, seed: int, out_dir: Path, scale: float = 1.0, cap
     truth.update({"H_ccs_rcs": _l(inv_H(rob.H_rcs_ccs)), "H_rcs_ccs": _l(rob.H_rcs_ccs),
                   "reflector_rcs": _l(rob.reflector_rcs), "heading_offset_deg": heading_offset})
     session["robot"] = {"reflector_rcs": _l(rob.reflector_rcs)}
+    if floor_tilt_deg > 0:
+        session["robot"]["floor_tilt_sigma_deg"] = float(floor_tilt_deg)
     session["captures"], truth["captures"], t_rob = _captures(st, rob, captures, capture_spread_mm)
     if t_rob:
         timings["robot_image_s"] = float(np.mean(t_rob))

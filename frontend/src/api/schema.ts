@@ -1376,6 +1376,19 @@ export interface components {
              */
             who: string;
         };
+        /** AxisSigma */
+        AxisSigma: {
+            /**
+             * Rotation Deg
+             * @description 1-sigma per axis [deg]
+             */
+            rotation_deg: number[];
+            /**
+             * Translation Mm
+             * @description 1-sigma per axis [mm]
+             */
+            translation_mm: number[];
+        };
         /** Body_calibrate_api_cameras_calibrate_post */
         Body_calibrate_api_cameras_calibrate_post: {
             /**
@@ -1669,6 +1682,11 @@ export interface components {
              * @description Where the intrinsics came from
              */
             source?: string | null;
+            /**
+             * Std Deviations
+             * @description 1-sigma standard deviations of the intrinsics in OpenCV's stdDeviationsIntrinsics order (fx, fy, cx, cy [px], k1, k2, p1, p2, k3, k4, k5, k6, s1-s4, tau_x, tau_y): 4 plus as many as dist has (up to the 18 calibrateCameraExtended returns); without it a default per camera applies (docs/adjustment.md)
+             */
+            std_deviations?: number[] | null;
             /**
              * Width
              * @description Image width [px]
@@ -2654,6 +2672,16 @@ export interface components {
         PoseReading: {
             /** H Tcs Rcs */
             H_tcs_rcs?: number[][] | null;
+            /**
+             * Imu Pitch Deg
+             * @description pitch (about the robot's y axis) read by its IMU [deg]
+             */
+            imu_pitch_deg?: number | null;
+            /**
+             * Imu Roll Deg
+             * @description roll of the robot (about its x axis, after yaw and pitch) read by its IMU [deg]; with imu_pitch_deg the pose uses them instead of zero
+             */
+            imu_roll_deg?: number | null;
             /** Imu Yaw Deg */
             imu_yaw_deg?: number | null;
             /** Reflector Tcs */
@@ -2744,13 +2772,8 @@ export interface components {
              * @description One sentence why
              */
             solution_reason?: string | null;
-            /**
-             * Solution Sigma
-             * @description translation_mm (3), rotation_deg (3): 1-sigma per axis of H_ccs_rcs
-             */
-            solution_sigma?: {
-                [key: string]: number[];
-            } | null;
+            /** @description translation_mm (3), rotation_deg (3): 1-sigma per axis of H_ccs_rcs (CCS axes); H_rcs_ccs (RCS axes), includes_systematic, terms, defaults_used, coverage_factor */
+            solution_sigma?: components["schemas"]["SolutionSigma"] | null;
         } & {
             [key: string]: unknown;
         };
@@ -3205,6 +3228,49 @@ export interface components {
              * @description root sum of squares of the per-axis sigmas [mm]
              */
             translation_mm: number;
+        };
+        /**
+         * SolutionSigma
+         * @description The delivered uncertainty (docs/formats.md): H_ccs_rcs along the CCS axes (the fields of
+         *     :class:`AxisSigma`), H_rcs_ccs along the RCS axes, what it includes, k = 2 expanded.
+         */
+        SolutionSigma: {
+            /**
+             * Coverage Factor
+             * @description k of the expanded uncertainty U = k sigma
+             * @default 2
+             */
+            coverage_factor: number;
+            /**
+             * Defaults Used
+             * @description inputs taken from documented defaults
+             */
+            defaults_used?: string[];
+            /** @description the camera pose in the robot frame, RCS axes */
+            H_rcs_ccs?: components["schemas"]["AxisSigma"] | null;
+            /**
+             * Includes Systematic
+             * @description the systematic terms are included
+             * @default false
+             */
+            includes_systematic: boolean;
+            /**
+             * Rotation Deg
+             * @description 1-sigma per axis [deg]
+             */
+            rotation_deg: number[];
+            /**
+             * Terms
+             * @description the budget groups the sigma includes
+             */
+            terms?: string[];
+            /**
+             * Translation Mm
+             * @description 1-sigma per axis [mm]
+             */
+            translation_mm: number[];
+        } & {
+            [key: string]: unknown;
         };
         /** StereoImageIn */
         StereoImageIn: {

@@ -72,17 +72,18 @@ export function AdjustmentBlock(props: { adjusted: Adjusted | null | undefined; 
       {sg ? (
         <div className="table-wrap">
           <table className="data" data-testid={`${tid}-sigmas`}>
-            <thead><tr><th>σ</th><th>x</th><th>y</th><th>z</th></tr></thead>
+            <thead><tr><th>σ</th><th>x</th><th>y</th><th>z</th><th>U (k = 2) x</th><th>y</th><th>z</th></tr></thead>
             <tbody>
-              <tr data-testid={`${tid}-sigma-t`}><td>H_ccs_rcs translation [mm], CCS axes</td>{sg.translation_mm.map((v, i) => <td key={i} data-testid={`${tid}-sigma-t${'xyz'[i]}`}>{fmt(v, 3)}</td>)}</tr>
-              <tr data-testid={`${tid}-sigma-r`}><td>H_ccs_rcs rotation [deg], CCS axes</td>{sg.rotation_deg.map((v, i) => <td key={i} data-testid={`${tid}-sigma-r${'xyz'[i]}`}>{fmt(v, 4)}</td>)}</tr>
-              {sgInv && <tr><td>H_rcs_ccs translation [mm] (camera centre), RCS axes</td>{sgInv.translation_mm.map((v, i) => <td key={i}>{fmt(v, 3)}</td>)}</tr>}
-              {sgInv && <tr><td>H_rcs_ccs rotation [deg], RCS axes</td>{sgInv.rotation_deg.map((v, i) => <td key={i}>{fmt(v, 4)}</td>)}</tr>}
+              <tr data-testid={`${tid}-sigma-t`}><td>H_ccs_rcs translation [mm], CCS axes</td>{sg.translation_mm.map((v, i) => <td key={i} data-testid={`${tid}-sigma-t${'xyz'[i]}`}>{fmt(v, 3)}</td>)}{sg.translation_mm.map((v, i) => <td key={`u${i}`} data-testid={`${tid}-u2-t${'xyz'[i]}`}>{fmt(2 * v, 3)}</td>)}</tr>
+              <tr data-testid={`${tid}-sigma-r`}><td>H_ccs_rcs rotation [deg], CCS axes</td>{sg.rotation_deg.map((v, i) => <td key={i} data-testid={`${tid}-sigma-r${'xyz'[i]}`}>{fmt(v, 4)}</td>)}{sg.rotation_deg.map((v, i) => <td key={`u${i}`}>{fmt(2 * v, 4)}</td>)}</tr>
+              {sgInv && <tr><td>H_rcs_ccs translation [mm] (camera centre), RCS axes</td>{sgInv.translation_mm.map((v, i) => <td key={i}>{fmt(v, 3)}</td>)}{sgInv.translation_mm.map((v, i) => <td key={`u${i}`}>{fmt(2 * v, 3)}</td>)}</tr>}
+              {sgInv && <tr><td>H_rcs_ccs rotation [deg], RCS axes</td>{sgInv.rotation_deg.map((v, i) => <td key={i}>{fmt(v, 4)}</td>)}{sgInv.rotation_deg.map((v, i) => <td key={`u${i}`}>{fmt(2 * v, 4)}</td>)}</tr>}
             </tbody>
           </table>
         </div>
       ) : <p className="muted">No sigmas in the result.</p>}
-      <p className="hint">Rotation σ about the axes of the frame named (left perturbation R = Exp(r)·R̂); the covariance is not scaled by the variance factor{a.covariance?.includes_systematic ? '; it includes the systematic terms' : ''}.</p>
+      <p className="hint">Rotation σ about the axes of the frame named (left perturbation R = Exp(r)·R̂); U = 2 σ is the expanded uncertainty (about 95 %); the covariance is not scaled by the variance factor.</p>
+      <SigmaCovers adjusted={a} testid={`${tid}-covers`} />
 
       {a.plate_scale && Object.keys(a.plate_scale).length > 0 && (
         <PlateScaleTable scales={a.plate_scale} checks={props.checks ?? a.checks ?? []} testid={`${tid}-plate-scale`} />
@@ -104,6 +105,24 @@ export function AdjustmentBlock(props: { adjusted: Adjusted | null | undefined; 
           ))}
         </ul>
       ) : <Msg kind="ok" testid={`${tid}-no-outliers`}>No observation was flagged.</Msg>}
+    </div>
+  );
+}
+
+/** What the sigma includes (random noise and the systematic terms), the defaults it used and the
+ * budget's dominant term with the action that cuts it. */
+function SigmaCovers(props: { adjusted: Adjusted; testid: string }) {
+  const a = props.adjusted;
+  const sys = (a.covariance?.terms ?? []).filter((t) => t.startsWith('systematic')).map((t) => t.replace(/^systematic: /, ''));
+  const defaults = a.uncertainty_inputs?.defaults_used ?? [];
+  const advice = a.budget?.advice?.text;
+  return (
+    <div data-testid={props.testid}>
+      {a.covariance?.includes_systematic && sys.length > 0
+        ? <p data-testid={`${props.testid}-terms`}>The σ includes the random measurement noise and the systematic terms: {sys.join(', ')}.</p>
+        : <Msg kind="warn" testid={`${props.testid}-random-only`}>The σ covers the random measurement noise only: systematic errors (print scale, floor tilt, camera intrinsics) are not included.</Msg>}
+      {defaults.length > 0 && <p className="hint" data-testid={`${props.testid}-defaults`}>Documented defaults used for: {defaults.join(', ')}.</p>}
+      {advice && <p data-testid={`${props.testid}-advice`}><strong>What cuts it:</strong> {advice}.</p>}
     </div>
   );
 }

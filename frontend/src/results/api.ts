@@ -23,11 +23,26 @@ export interface BudgetGroup {
   H_rcs_ccs?: { sigma: number[]; variance_fraction: number[] };
 }
 
+/** One term of `budget.advice.terms`: what cuts it and the sigma without it. */
+export interface BudgetAdvice {
+  group: string;
+  kind: string;
+  share_translation: number;
+  share_rotation: number;
+  action: string;
+  sigma_t_mm: number;
+  sigma_r_deg: number;
+  sigma_t_without_mm: number;
+  sigma_r_without_deg: number;
+}
+
 export interface Budget {
   axes?: string[];
   units?: string[];
   note?: string;
   groups: BudgetGroup[];
+  /** The dominant term and what cuts it (results before the systematic terms: absent). */
+  advice?: { dominant?: BudgetAdvice | null; terms?: BudgetAdvice[]; text?: string | null };
 }
 
 export interface Outlier {
@@ -77,7 +92,9 @@ export interface Adjusted {
   n_observations?: number;
   n_unknowns?: number;
   converged?: boolean;
-  covariance?: { H_ccs_rcs?: { order?: string[]; units?: string[]; frame?: string; matrix?: number[][] }; includes_systematic?: boolean };
+  covariance?: { H_ccs_rcs?: { order?: string[]; units?: string[]; frame?: string; matrix?: number[][] }; includes_systematic?: boolean; terms?: string[] };
+  /** Where the systematic terms' sigmas came from; `defaults_used` names the documented defaults taken. */
+  uncertainty_inputs?: { defaults_used?: string[] } | null;
   /** Print scale per plate (absent in results of versions that did not estimate it). */
   plate_scale?: Record<string, PlateScale>;
   /** The adjustment's own checks (`plates.print_scale`); the result's `checks` include them. */

@@ -35,6 +35,25 @@ describe('adjustment block', () => {
     expect(screen.getByTestId('a-outlier-0').textContent).toMatch(/nest 2: 2.1 mm off/);
     expect(rotationDiffDeg(Ha, Hs)).toBeCloseTo(0.5, 6);
   });
+  it('says what the sigma includes, the defaults used, U (k = 2) and what cuts the dominant term', () => {
+    const H = matFromEulerZYXDeg(-90, 0, 180, [10, 20, 30]);
+    const text = 'the largest term is systematic: plate print scale (70 % of the translation variance, 10 % of the rotation\'s): measure the plates; without it sigma_t 3.10 -> 1.20 mm, sigma_r 0.050 -> 0.048 deg';
+    const adj: Adjusted = {
+      H_ccs_rcs: H,
+      sigmas: { H_ccs_rcs: { translation_mm: [0.5, 1.25, 2], rotation_deg: [0.01, 0.02, 0.03] }, H_rcs_ccs: { translation_mm: [1, 2, 3], rotation_deg: [0, 0, 0] } },
+      covariance: { includes_systematic: true, terms: ['robot captures', 'systematic: plate print scale', 'systematic: floor tilt (common to the poses)'] },
+      uncertainty_inputs: { defaults_used: ['robot.floor_tilt_sigma_deg'] },
+      budget: { ...budget, advice: { text } },
+    };
+    render(<AdjustmentBlock adjusted={adj} sequentialH={H} testid="a" />);
+    expect(screen.getByTestId('a-u2-tz').textContent).toBe('4.000');
+    expect(screen.getByTestId('a-covers-terms').textContent).toMatch(/systematic terms: plate print scale, floor tilt \(common to the poses\)/);
+    expect(screen.getByTestId('a-covers-defaults').textContent).toMatch(/robot\.floor_tilt_sigma_deg/);
+    expect(screen.getByTestId('a-covers-advice').textContent).toContain('sigma_t 3.10 -> 1.20 mm');
+    cleanup();
+    render(<AdjustmentBlock adjusted={{ ...adj, covariance: { includes_systematic: false, terms: ['robot captures'] } }} sequentialH={H} testid="b" />);
+    expect(screen.getByTestId('b-covers-random-only').textContent).toMatch(/random measurement noise only/);
+  });
   it('lists each plate\'s print scale, held or estimated, with the print-scale warning beside its plate', () => {
     const H = matFromEulerZYXDeg(-90, 0, 180, [10, 20, 30]);
     const est = 1.0035;
