@@ -8,6 +8,11 @@ sequential chain's error with print errors, every factor within 3 sigma of its t
 15's done-when; bench/plate_scale.py shows it over 10 seeds); with exact prints the significance
 test holds them, so the result is the nominal adjustment's. With certificate nests "auto" holds
 them and says why.
+
+The renderer's floor is flat here and the bundles say so (``robot.floor_tilt_sigma_deg`` 0), so
+the print scale is the only systematic effect. A bundle that says nothing gets the default floor
+prior (0.05 deg): each pose's roll/pitch is then estimated, which costs Scene A seed 1 about
+3 mm (0.74 -> 3.1 mm), and the delivered covariance covers it (checked below).
 """
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from chaincal.bundle import load_bundle
 from chaincal.geometry import pose_difference
@@ -39,9 +45,10 @@ def scene(request, tmp_path_factory):
     return sc, _render(tmp_path_factory, sc, PRINTS[sc]), _render(tmp_path_factory, sc, None)
 
 
-def _run(out, plate_scale: str | None):
+def _run(out, plate_scale: str | None, flat_floor: bool = True):
     doc = json.loads((out / "session.json").read_text())
     doc.pop("settings", None)
+    doc["robot"]["floor_tilt_sigma_deg"] = 0.0 if flat_floor else None
     if plate_scale:
         doc["settings"] = {"plate_scale": plate_scale}
     (out / "session.json").write_text(json.dumps(doc))
@@ -49,6 +56,12 @@ def _run(out, plate_scale: str | None):
     # triangulated nests of a plate printed 0.4 % off disagree with the tracker by ~1 mm
     return run_pipeline(lb.bundle, lb.images, session_bytes=lb.session_bytes,
                         settings=PipelineSettings(nest_distance_tolerance_mm=3.0))
+
+
+def _mahalanobis2(res, truth) -> float:
+    H, T = np.array(res["H_ccs_rcs"]), np.array(truth["H_ccs_rcs"])
+    e = np.r_[Rotation.from_matrix(T[:3, :3] @ H[:3, :3].T).as_rotvec(degrees=True), T[:3, 3] - H[:3, 3]]
+    return float(e @ np.linalg.solve(np.array(res["adjusted"]["covariance"]["H_ccs_rcs"]["matrix"]), e))
 
 
 def _errors(truth, auto, nominal):
@@ -88,6 +101,12 @@ def test_print_errors_estimated_halve_the_error(scene):
     hc = [c for c in nominal["checks"] if c["id"] == "plates.print_scale"]
     assert [c["status"] for c in hc] == ["pass"] and "settings.plate_scale = estimate" in hc[0]["message"]
     assert {b["held"] for b in nominal["adjusted"]["plate_scale"].values()} == {"setting"}
+    # a bundle silent about its floor: the default floor prior; the error stays within the
+    # delivered covariance
+    silent = _run(out, "auto", flat_floor=False)
+    d2 = _mahalanobis2(silent, truth)
+    print(f"  floor prior by default: error {_errors(truth, silent, nominal)['auto']}, d2 {d2:.2f}")
+    assert silent["adjusted"]["covariance"]["includes_systematic"] and d2 < 30
 
 
 def test_exact_prints_are_held_and_nothing_gets_worse(scene):
