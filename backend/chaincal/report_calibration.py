@@ -194,8 +194,7 @@ def check_line(c: Mapping[str, Any]) -> str:
 def _sign_off_rows(result: Mapping[str, Any], sign_off: Mapping[str, Any]) -> tuple[list, str | None]:
     fin = result.get("finalisation")
     if not isinstance(fin, Mapping):
-        return [("finalisation", "NOT FINALISED: this report was made before the sign-off; the result may still be "
-                                 "replaced"), ("operator (ran the calibration)", sign_off.get("operator") or "not recorded")], None
+        return [("finalisation", "NOT FINALISED (printed before the sign-off)"), ("operator (ran the calibration)", sign_off.get("operator") or "not recorded")], None
     rows = [("finalisation", f"FINALISED at {fin.get('finalised_at') or 'unknown time'}"),
             ("operator (ran the calibration)", sign_off.get("operator") or "not recorded"),
             ("reviewer (signed off)", sign_off.get("reviewer") or "not recorded"),
