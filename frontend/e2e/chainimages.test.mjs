@@ -4,38 +4,24 @@
 // tablet; a third image of link 1 that lacks P0 (another link's image) is flagged "left out", the
 // link stays usable, and the run succeeds with a chain.images warning naming that image.
 import assert from 'node:assert/strict';
-import { readFileSync, rmSync } from 'node:fs';
 import { join } from 'node:path';
 import { after, before, test } from 'node:test';
-import { launchBrowser, simulate, startService, tempDir, zipBundle } from './harness.mjs';
+import { VIEWPORTS, startCell, stopCell } from './harness.mjs';
 
-const VIEWPORTS = [{ width: 1024, height: 768 }, { width: 768, height: 1024 }];
 let svc;
 let br;
 let bundleDir;
 let bundle;
 let zip;
+let api;
 
-async function api(path, init) {
-  const r = await fetch(`${svc.base}${path}`, init);
-  assert.ok(r.ok, `${path}: HTTP ${r.status} ${await r.clone().text()}`);
-  return r.status === 204 ? null : r.json();
-}
 
+let cell;
 before(async () => {
-  bundleDir = join(tempDir('chaincal-e2e-chainimages-'), 'A');
-  simulate(bundleDir, { scene: 'A', seed: 1, scale: 0.25, captures: 3, imagesPerLink: 2 });
-  bundle = JSON.parse(readFileSync(join(bundleDir, 'session.json'), 'utf8'));
-  zip = await zipBundle(bundleDir);
-  svc = await startService();
-  br = await launchBrowser();
+  cell = await startCell('chaincal-e2e-chainimages-', { scene: 'A', seed: 1, scale: 0.25, captures: 3, imagesPerLink: 2 });
+  ({ svc, br, dir: bundleDir, bundle, zip, api } = cell);
 });
-
-after(async () => {
-  await br?.close();
-  await svc?.stop();
-  if (bundleDir) rmSync(bundleDir, { recursive: true, force: true });
-});
+after(() => stopCell(cell));
 
 const base = (f) => f.split('/').pop();
 

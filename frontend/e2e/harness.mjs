@@ -123,3 +123,45 @@ export async function zipBundle(dir, out = join(tempDir('chaincal-zip-'), 'bundl
   await promisify(execFile)(PYTHON, ['-c', ZIP_SCRIPT, dir, out]);
   return readFileSync(out);
 }
+
+/** The two tablet viewports every wizard test runs at (landscape and portrait). */
+export const VIEWPORTS = [{ width: 1024, height: 768 }, { width: 768, height: 1024 }];
+
+/** `api(path, init)` against `base`: the parsed JSON (null for 204); any other status fails the
+ * test with the service's answer. */
+export function apiClient(base) {
+  return async (path, init) => {
+    const r = await fetch(`${base}${path}`, init);
+    if (!r.ok) throw new Error(`${path}: HTTP ${r.status} ${await r.clone().text()}`);
+    return r.status === 204 ? null : r.json();
+  };
+}
+
+/** Wait until the session has at least `n` jobs and all of them have ended; returns them. */
+export async function waitJobs(api, sessionId, n, pollMs = 250) {
+  for (let i = 0; i < 600; i++) {
+    const jobs = await api(`/api/jobs?session_id=${sessionId}`);
+    if (jobs.length >= n && jobs.every((j) => j.state === 'succeeded' || j.state === 'failed')) return jobs;
+    await new Promise((r) => setTimeout(r, pollMs));
+  }
+  throw new Error(`the jobs of session ${sessionId} did not finish`);
+}
+
+/** One test file's cell: a simulated Scene bundle (folder `dir`, its session.json as `bundle`,
+ * its upload zip as `zip`), a running service `svc`, a browser `br` and `api`. End it with
+ * `stopCell`. */
+export async function startCell(prefix, simOptions) {
+  const dir = join(tempDir(prefix), simOptions.scene ?? 'A');
+  simulate(dir, simOptions);
+  const bundle = JSON.parse(readFileSync(join(dir, 'session.json'), 'utf8'));
+  const zip = await zipBundle(dir);
+  const svc = await startService();
+  const br = await launchBrowser();
+  return { dir, bundle, zip, svc, br, api: apiClient(svc.base) };
+}
+
+export async function stopCell(cell) {
+  await cell?.br?.close();
+  await cell?.svc?.stop();
+  if (cell?.dir) rmSync(cell.dir, { recursive: true, force: true });
+}

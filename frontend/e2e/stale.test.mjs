@@ -5,46 +5,24 @@
 // naming the changes) and *Run again* brings a current result that finalises. Then the Result page
 // and the sessions list row offer *New revision*, which opens an editable copy.
 import assert from 'node:assert/strict';
-import { rmSync } from 'node:fs';
-import { join } from 'node:path';
 import { after, before, test } from 'node:test';
-import { launchBrowser, simulate, startService, tempDir, zipBundle } from './harness.mjs';
+import { VIEWPORTS, startCell, stopCell, waitJobs as waitJobsOf } from './harness.mjs';
 
-const VIEWPORTS = [{ width: 1024, height: 768 }, { width: 768, height: 1024 }];
 let svc;
 let br;
-let bundleDir;
 let zip;
+let api;
 
-async function api(path, init) {
-  const r = await fetch(`${svc.base}${path}`, init);
-  assert.ok(r.ok, `${path}: HTTP ${r.status} ${await r.clone().text()}`);
-  return r.status === 204 ? null : r.json();
-}
 const json = (method, body) => ({ method, headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(body) });
 
-async function waitJobs(sid, n) {
-  for (let i = 0; i < 600; i++) {
-    const jobs = await api(`/api/jobs?session_id=${sid}`);
-    if (jobs.length >= n && jobs.every((j) => j.state === 'succeeded' || j.state === 'failed')) return jobs;
-    await new Promise((r) => setTimeout(r, 250));
-  }
-  throw new Error('jobs did not finish');
-}
+const waitJobs = (sid, n) => waitJobsOf(api, sid, n);
 
+let cell;
 before(async () => {
-  bundleDir = join(tempDir('chaincal-e2e-stale-'), 'A');
-  simulate(bundleDir, { scene: 'A', seed: 1, scale: 0.25, captures: 3 });
-  zip = await zipBundle(bundleDir);
-  svc = await startService();
-  br = await launchBrowser();
+  cell = await startCell('chaincal-e2e-stale-', { scene: 'A', seed: 1, scale: 0.25, captures: 3 });
+  ({ svc, br, zip, api } = cell);
 });
-
-after(async () => {
-  await br?.close();
-  await svc?.stop();
-  if (bundleDir) rmSync(bundleDir, { recursive: true, force: true });
-});
+after(() => stopCell(cell));
 
 for (const vp of VIEWPORTS) {
   test(`a stale result says so and cannot be finalised; New revision after finalising (${vp.width}x${vp.height})`, { timeout: 400_000 }, async () => {
