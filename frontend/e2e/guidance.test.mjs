@@ -109,6 +109,15 @@ test('following the suggestion: upload the suggested capture, run, "Target reach
   const nb = await api(`/api/sessions/${sid}/next-best`);
   const top = nb.candidates[0];
   assert.equal(top.kind, 'capture', 'from one capture, a second capture is the best next image');
+  // A target the top suggestion reaches: translation halfway between the sigma now and the one
+  // predicted with the image, rotation above both. (The default, 1.0 mm / 0.05 deg, takes more
+  // than one image here since the sigma carries the systematic terms.)
+  const target = {
+    translation_mm: (nb.current.translation_mm + top.predicted_sigma.translation_mm) / 2,
+    rotation_deg: 1.05 * Math.max(nb.current.rotation_deg, top.predicted_sigma.rotation_deg),
+  };
+  assert.ok(top.predicted_sigma.translation_mm < 0.95 * nb.current.translation_mm, JSON.stringify({ now: nb.current, top: top.predicted_sigma }));
+  await api(`/api/sessions/${sid}/target`, { method: 'PUT', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(target) });
   const view = join(tempDir(), 'view.json');
   writeFileSync(view, JSON.stringify(top));
   execFileSync(PYTHON, ['-m', 'chaincal.cli', 'simulate', '--into', dir, '--add', view, '--seed', '3'], { cwd: ROOT, stdio: 'inherit' });

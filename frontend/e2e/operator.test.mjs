@@ -301,6 +301,15 @@ async function operatorScenario(t, { width, height }) {
   await t.test('finalise asks for a confirmation; the audit trail in words', async () => {
     await tid('step-result').click();
     await waitForScreen('result');
+    // The shots' pixels were typed after the run: the result is out of date, Finalise is off
+    // until it runs again.
+    await tid('result-stale').waitFor();
+    assert.match(await text('result-stale'), /evaluation shots 1 \(.*\): point_px changed/);
+    assert.ok(await tid('finalise').isDisabled());
+    const jobsNow = (await api(`/api/jobs?session_id=${sid}`)).length;
+    await tid('stale-run-button').click();
+    await waitJobs(sid, jobsNow + 1);
+    await page.waitForFunction(() => !document.querySelector('[data-testid=result-stale]'), null, { timeout: 120_000 });
     const res = await api(`/api/sessions/${sid}/result`);
     assert.deepEqual((res.checks ?? []).filter((c) => c.status === 'fail'), []); // a clean Scene A
     await tid('finalise').click();
