@@ -79,10 +79,13 @@ async function pngVariance(buf) {
 /** Tap a scatter point at a spot where no other point covers it. */
 async function tapFreePoint(prefix) {
   const hit = await page.evaluate((pre) => {
-    for (const el of document.querySelectorAll(`[data-testid^="${pre}"]`)) {
-      const r = el.getBoundingClientRect();
-      const x = r.left + r.width / 2;
-      const y = r.top + r.height / 2;
+    // a point on top at its centre, with no other point's centre within 8 px (a tap picks the
+    // nearest point, so a near-twin could take it)
+    const els = [...document.querySelectorAll(`[data-testid^="${pre}"]`)];
+    const centres = els.map((el) => { const r = el.getBoundingClientRect(); return [r.left + r.width / 2, r.top + r.height / 2]; });
+    for (const [k, el] of els.entries()) {
+      const [x, y] = centres[k];
+      if (centres.some(([u, v], j) => j !== k && Math.hypot(u - x, v - y) < 8)) continue;
       const top = document.elementFromPoint(x, y)?.closest('[data-pt]');
       if (top === el) return { id: el.getAttribute('data-testid'), pt: el.getAttribute('data-pt'), x, y };
     }
@@ -404,8 +407,9 @@ test('print scale of the plates: a row per plate, each estimate within 3 shown Ï
  * (drift = t - t of the first calibration; sigma = its solution_sigma). */
 async function historyOfDemoRobot() {
   const rows = await api('/api/sessions');
-  const robot = rows[0].robot;
-  assert.equal(robot.name, 'AMR demo', 'the demo names its one robot');
+  // (the newest rows may be sessions other tests of this file imported)
+  const robot = rows.find((r) => r.robot.name === 'AMR demo')?.robot;
+  assert.ok(robot, 'the demo names its one robot');
   assert.ok(rows.every((r) => r.robot.name === 'AMR demo' || r.robot.name !== robot.name));
   const h = await api(`/api/robots/${robot.id}/history`);
   const demo = rows.filter((r) => r.robot.name === 'AMR demo' && r.latest_result_id !== null);
