@@ -24,6 +24,7 @@ def _render_and_adjust(args):
     from chaincal.simulate import simulate_scene
     out = os.path.join(root, f"{scene}{seed}")
     truth = simulate_scene(scene, seed, out, scale=0.5, captures=3, images_per_link=2)
+    _state_flat_floor(out)
     lb = load_bundle(out)
     res = run_pipeline(lb.bundle, lb.images, session_bytes=lb.session_bytes, settings=PipelineSettings(adjust=False))
     adj = adjust_result(lb.bundle, res)
@@ -31,6 +32,19 @@ def _render_and_adjust(args):
     return {"scene": scene, "seed": seed, "seq": pose_difference(np.array(res["H_ccs_rcs"]), T),
             "adj": pose_difference(np.array(adj["H_ccs_rcs"]), T), "outliers": adj["outliers"],
             "sigmas": adj["sigmas"]["H_ccs_rcs"], "dir": out}
+
+
+def _state_flat_floor(folder) -> None:
+    """The renderer's floor is flat: the bundle says so (``robot.floor_tilt_sigma_deg`` 0), so these
+    scenes measure the adjustment in a perfect cell. (Silent about its floor, a bundle gets the
+    default 0.05 deg prior; each pose's roll/pitch is then estimated, and on this flat floor the
+    adjusted error is about the sequential one: Scene A 0.92 against 0.94 mm.)"""
+    sj = os.path.join(folder, "session.json")
+    with open(sj) as fh:
+        doc = json.load(fh)
+    doc["robot"]["floor_tilt_sigma_deg"] = 0.0
+    with open(sj, "w") as fh:
+        json.dump(doc, fh)
 
 
 @pytest.fixture(scope="session")
