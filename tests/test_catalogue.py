@@ -135,6 +135,10 @@ def memo_detections():
 def _variant(base: Path, path, f) -> dict:
     doc = json.loads((base / "session.json").read_text())
     _set(doc, path, f(copy.deepcopy(_get(doc, path))))
+    if path[-1] == "dist" and _get(doc, path) == [] and "std_deviations" in _get(doc, path[:-1]):
+        # a pinhole camera's calibration has no distortion terms to give sigmas of
+        cam = _get(doc, path[:-1])
+        cam["std_deviations"] = cam["std_deviations"][:4]
     return doc
 
 

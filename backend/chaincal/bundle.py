@@ -333,8 +333,11 @@ def _camera_std_errors(name: str, cam: CameraSpec) -> list[tuple[str, str]]:
             return [(f"{field}[{i}]", f"the sigma of {'fx' if i == 0 else 'fy'} is in px like fx ({f[i]:g} px); "
                                       f"{sd[i]:g} px is {100 * sd[i] / f[i]:.1f} % of it: a calibration that "
                                       "uncertain is unusable (a value in another unit?)")]
+    # a principal point outside the image is a wrong size (or K), which the camera's own check
+    # names; the sigma is then not compared with that size
+    inside = 0 < cam.K[0][2] < cam.width and 0 < cam.K[1][2] < cam.height
     for i, size in ((2, cam.width), (3, cam.height)):
-        if sd[i] > 0.05 * size:
+        if inside and sd[i] > 0.05 * size:
             return [(f"{field}[{i}]", f"the sigma of {'cx' if i == 2 else 'cy'} is in px; {sd[i]:g} px is more "
                                       f"than 5 % of the image ({size} px): a value in another unit?")]
     for i, v in enumerate(sd[4:], start=4):
