@@ -24,13 +24,19 @@ _CACHE_SIZE = 32
 _LOCK = threading.Lock()
 
 
-def effective_target(sess: m.CalibrationSession) -> dict:
-    """``{translation_mm, rotation_deg, source}``: the session's, the robot's or the default."""
-    for source, row in (("session", sess), ("robot", sess.robot)):
+def _target_of(rows) -> dict:
+    """The first of ``(source, row)`` whose row has a target, as ``{translation_mm, rotation_deg,
+    source}``; else the default."""
+    for source, row in rows:
         if row is not None and row.target_translation_mm is not None and row.target_rotation_deg is not None:
             return {"translation_mm": row.target_translation_mm, "rotation_deg": row.target_rotation_deg,
                     "source": source}
     return {**core.DEFAULT_TARGET, "source": "default"}
+
+
+def effective_target(sess: m.CalibrationSession) -> dict:
+    """``{translation_mm, rotation_deg, source}``: the session's, the robot's or the default."""
+    return _target_of((("session", sess), ("robot", sess.robot)))
 
 
 def _set(row, target: dict | None) -> None:
@@ -54,10 +60,7 @@ def set_robot_target(dbm: Database, robot_id: int, target: dict | None) -> dict:
         robot = get_or_404(db, m.Robot, robot_id, "robot_id", "robot")
         _set(robot, target)
         db.flush()
-        if robot.target_translation_mm is None:
-            return {**core.DEFAULT_TARGET, "source": "default"}
-        return {"translation_mm": robot.target_translation_mm, "rotation_deg": robot.target_rotation_deg,
-                "source": "robot"}
+        return _target_of((("robot", robot),))
 
 
 def _pending(sess: m.CalibrationSession, bundle) -> dict:
