@@ -150,7 +150,7 @@ def test_monte_carlo_agrees_with_the_covariance_with_consider_terms(design):
     sig = np.array([c[2] for c in prob.consider])
     base = prob.residuals(x0)
     rng = np.random.default_rng(21)
-    sx = prob.slices["X"]
+    sx = prob.slices["H_ccs_rcs"]
     errs = []
     for _ in range(120):
         c = rng.normal(0.0, 1.0, len(sig)) * sig

@@ -107,7 +107,7 @@ class Session:
         self.links = [l for l in co["links"] if f"image:{l['index']}" in self.prob.slices]
         self.ref = self.prob.ref
         self.H_p0_tcs = self.prob.block_pose(self.x, "tracker")
-        self.X = self.prob.block_pose(self.x, "X")
+        self.X = self.prob.block_pose(self.x, "H_ccs_rcs")
         self.H_p0_p = {p: inv_H(self.prob.plate_pose(self.x, p)) for p in self.specs}
         up = self.H_p0_tcs[:3, :3] @ np.array([0.0, 0.0, 1.0])  # the vertical (levelled tracker) in P0
         self.up = up / np.linalg.norm(up)
@@ -168,7 +168,7 @@ class Session:
         Ninv = np.linalg.inv(N)
         C = random_covariance(Ninv, rows)
         if rows.consider:
-            C = C + consider_covariance(rows.consider, Ninv[rows.slices["X"], :], JtD)[1]
+            C = C + consider_covariance(rows.consider, Ninv[rows.slices["H_ccs_rcs"], :], JtD)[1]
         d = np.sqrt(np.maximum(np.diag(C), 0.0))
         scales = {k.split(":")[1]: math.sqrt(max(float(Ninv[sl, sl][0, 0]), 0.0))
                   for k, sl in rows.slices.items() if k.startswith("scale:")}
@@ -285,7 +285,7 @@ def _solved(bundle: Bundle, result: dict, settings: AdjustSettings | None):
     a = adjusted_problem(bundle, result, dataclasses.replace(s, lsq_max_nfev=0))
     reported = (result.get("adjusted") or {}).get("H_ccs_rcs")
     if reported is not None:
-        dt, dr = pose_difference(a.problem.block_pose(a.x, "X"), np.array(reported, float))
+        dt, dr = pose_difference(a.problem.block_pose(a.x, "H_ccs_rcs"), np.array(reported, float))
         if dt < 1e-3 and dr < 1e-5:
             return a
     return adjusted_problem(bundle, result, s)

@@ -5,7 +5,7 @@ Parameter blocks (each a slice of the parameter vector ``x``, see :class:`Proble
 * ``plate:<p>`` (6): ``H_p_p0`` of every plate but the reference plate,
 * ``image:<j>`` (6): ``H_acs_p0`` of chain image ``j``,
 * ``tracker`` (6): ``H_p0_tcs``,
-* ``X`` (6): ``H_ccs_rcs``, the calibration,
+* ``H_ccs_rcs`` (6): the calibration,
 * ``robot:<k>`` (4 or 6): ``H_tcs_rcs`` of capture ``k`` as [d yaw rad, dx, dy, dz mm] (+ [pitch,
   roll] rad when a capture has a tilt prior: the floor tilt, ``robot_tilt_sigma_deg``, or IMU roll/pitch).
 * ``scale:<p>`` (1): the print-scale factor of plate ``p`` (printed / nominal size) minus its
@@ -22,8 +22,8 @@ derivative with respect to every block it depends on; :meth:`Problem.jacobian` a
 the sparse Jacobian, so residuals and Jacobian cannot disagree about the model. A new block (e.g.
 a print-scale factor per plate) is one more entry of ``slices`` and one more key in the
 derivative dict of the terms it affects: in :meth:`Problem._corner_term`, ``M`` is
-``d p_cam / d p_p0``, so the print-scale column of plate p (points ``factor * obj``) is
-``(d uv / d p_cam) @ M @ R_p^T @ obj`` (``R_p`` the rotation of ``H_p_p0``).
+``d p_cam / d p_p0``, so the print-scale column of plate p (points ``factor * p_nominal``) is
+``(d uv / d p_cam) @ M @ R_p_p0^T @ p_nominal``.
 """
 
 from __future__ import annotations
@@ -170,7 +170,7 @@ class Problem:
         for j in images:
             self.slices[f"image:{j}"] = slice(n, n + 6); n += 6
         self.slices["tracker"] = slice(n, n + 6); n += 6
-        self.slices["X"] = slice(n, n + 6); n += 6
+        self.slices["H_ccs_rcs"] = slice(n, n + 6); n += 6
         nr = 6 if self.tilt else 4
         for c in self.captures:
             self.slices[f"robot:{c.index}"] = slice(n, n + nr); n += nr
@@ -205,7 +205,7 @@ class Problem:
             if obj.kind == "chain":
                 d = [f"image:{obj.index}"]
             else:
-                d = ["X", f"robot:{obj.index}", "tracker"]
+                d = ["H_ccs_rcs", f"robot:{obj.index}", "tracker"]
             d += [f"plate:{obj.plate}"] if obj.plate != self.ref else []
             return d + ([f"scale:{obj.plate}"] if f"scale:{obj.plate}" in self.slices else [])
         if kind == "nest":
@@ -262,7 +262,7 @@ class Problem:
 
     # -- residual terms: (residuals, {block: d residuals / d block} or None)
     def poses(self, x) -> dict[str, np.ndarray]:
-        """Pose (4, 4) of every pose block (plates, images, tracker, X) and of the reference plate."""
+        """Pose (4, 4) of every pose block (plates, images, tracker, H_ccs_rcs) and of the reference plate."""
         P = {name: self.block_pose(x, name) for name in self.slices
              if not name.startswith(("robot:", "scale:"))}
         P[f"plate:{self.ref}"] = np.eye(4)
@@ -284,78 +284,84 @@ class Problem:
         return CameraModel(K, dist, b.cam.width, b.cam.height)
 
     def _corner_term(self, x, b: Corners, cons: dict, P: dict, robots: dict, jac: bool):
+        """Reprojection residuals (2 per kept corner) of corners ``b`` and their derivatives.
+
+        The corner points (n, 3) go plate p -> P0 -> (chain image: ACS of that image; capture: TCS
+        -> RCS -> CCS), ``p_cam`` being the point in the camera that saw them; ``M`` (3, 3) is
+        ``d p_cam / d p_p0``, which the plate and print-scale columns share.
+        """
         cam = self.camera(b, cons)
-        obj0 = b.obj[b.keep] * (1.0 + cons.get(f"scale:{b.plate}", 0.0))
-        obj = obj0 * self.scale_factor(x, b.plate)
+        p_nominal = b.obj[b.keep] * (1.0 + cons.get(f"scale:{b.plate}", 0.0))  # (n, 3) plate frame
+        p_p = p_nominal * self.scale_factor(x, b.plate)  # as printed
         d: dict[str, np.ndarray] = {}
-        H_p = P[f"plate:{b.plate}"]
-        q0 = (obj - H_p[:3, 3]) @ H_p[:3, :3]  # p_p0 (n, 3)
+        H_p_p0 = P[f"plate:{b.plate}"]
+        p_p0 = (p_p - H_p_p0[:3, 3]) @ H_p_p0[:3, :3]
         if b.kind == "chain":
             name = f"image:{b.index}"
-            H_i = P[name]
-            pc = q0 @ H_i[:3, :3].T + H_i[:3, 3]
+            H_acs_p0 = P[name]
+            p_cam = p_p0 @ H_acs_p0[:3, :3].T + H_acs_p0[:3, 3]  # p_acs
             if jac:
-                d[name] = _fwd(H_i, x[self.slices[name]], pc)
-                M = H_i[:3, :3]  # d pc / d q0
+                d[name] = _fwd(H_acs_p0, x[self.slices[name]], p_cam)
+                M = H_acs_p0[:3, :3]  # d p_acs / d p_p0
         else:
-            T, dR = robots[b.index][0], robots[b.index][4]
-            H_t, X = P["tracker"], P["X"]
-            q1 = (q0 - H_t[:3, 3]) @ H_t[:3, :3]  # p_tcs
-            q2 = (q1 - T[:3, 3]) @ T[:3, :3]  # p_rcs
-            pc = q2 @ X[:3, :3].T + X[:3, 3]
+            H_tcs_rcs, dR = robots[b.index][0], robots[b.index][4]
+            H_p0_tcs, H_ccs_rcs = P["tracker"], P["H_ccs_rcs"]
+            p_tcs = (p_p0 - H_p0_tcs[:3, 3]) @ H_p0_tcs[:3, :3]
+            p_rcs = (p_tcs - H_tcs_rcs[:3, 3]) @ H_tcs_rcs[:3, :3]
+            p_cam = p_rcs @ H_ccs_rcs[:3, :3].T + H_ccs_rcs[:3, 3]  # p_ccs
             if jac:
-                RX = X[:3, :3]
-                d["X"] = _fwd(X, x[self.slices["X"]], pc)
-                A2 = RX @ T[:3, :3].T  # d pc / d q1
+                R_ccs_rcs = H_ccs_rcs[:3, :3]
+                d["H_ccs_rcs"] = _fwd(H_ccs_rcs, x[self.slices["H_ccs_rcs"]], p_cam)
+                R_ccs_tcs = R_ccs_rcs @ H_tcs_rcs[:3, :3].T  # d p_ccs / d p_tcs
                 nr = 6 if self.tilt else 4
-                dq = np.empty((len(pc), 3, nr))
-                y = q1 - T[:3, 3]
-                dq[:, :, 0] = y @ dR[:, :, 0]  # (dR/dyaw)^T y
-                dq[:, :, 1:4] = -T[:3, :3].T
+                dp_rcs = np.empty((len(p_cam), 3, nr))  # d p_rcs / d robot block
+                y = p_tcs - H_tcs_rcs[:3, 3]
+                dp_rcs[:, :, 0] = y @ dR[:, :, 0]  # (dR/dyaw)^T y
+                dp_rcs[:, :, 1:4] = -H_tcs_rcs[:3, :3].T
                 if self.tilt:
-                    dq[:, :, 4] = y @ dR[:, :, 1]
-                    dq[:, :, 5] = y @ dR[:, :, 2]
-                d[f"robot:{b.index}"] = RX @ dq
-                d["tracker"] = A2 @ _inv(H_t, x[self.slices["tracker"]], q0)
-                M = A2 @ H_t[:3, :3].T  # d pc / d q0
+                    dp_rcs[:, :, 4] = y @ dR[:, :, 1]
+                    dp_rcs[:, :, 5] = y @ dR[:, :, 2]
+                d[f"robot:{b.index}"] = R_ccs_rcs @ dp_rcs
+                d["tracker"] = R_ccs_tcs @ _inv(H_p0_tcs, x[self.slices["tracker"]], p_p0)
+                M = R_ccs_tcs @ H_p0_tcs[:3, :3].T  # d p_ccs / d p_p0
         if not jac:
-            return (project(cam, pc) - b.px[b.keep]).reshape(-1), None
-        uv, duv = project(cam, pc, jac=True)
+            return (project(cam, p_cam) - b.px[b.keep]).reshape(-1), None
+        uv, duv = project(cam, p_cam, jac=True)
         if b.plate != self.ref:
             name = f"plate:{b.plate}"
-            d[name] = M @ _inv(H_p, x[self.slices[name]], obj)
-        if f"scale:{b.plate}" in self.slices:  # d pc / d factor = (d pc / d p_plate) @ nominal point
-            d[f"scale:{b.plate}"] = (obj0 @ (M @ H_p[:3, :3].T).T)[:, :, None]
+            d[name] = M @ _inv(H_p_p0, x[self.slices[name]], p_p)
+        if f"scale:{b.plate}" in self.slices:  # d p_cam / d factor = (d p_cam / d p_p) @ nominal point
+            d[f"scale:{b.plate}"] = (p_nominal @ (M @ H_p_p0[:3, :3].T).T)[:, :, None]
         jd = {k: (duv @ v).reshape(-1, v.shape[-1]) for k, v in d.items()}
         return (uv - b.px[b.keep]).reshape(-1), jd
 
     def _nest_term(self, x, nst: Nest, P: dict, cons: dict, jac: bool):
         """Tracker nest reading against its centre in P0: certificate nests are physical; nests
         triangulated from images (``in_print``) are in the print's units and scale with P0."""
-        H_t = P["tracker"]
-        y = transform_points(H_t, nst.p_tcs)[0]
+        H_p0_tcs = P["tracker"]
+        p_p0_read = transform_points(H_p0_tcs, nst.p_tcs)[0]  # the tracker's reading, in P0
         f = 1.0
         if nst.in_print:
-            p0 = nst.p_p0 * (1.0 + cons.get(f"scale:{self.ref}", 0.0))
+            p_p0 = nst.p_p0 * (1.0 + cons.get(f"scale:{self.ref}", 0.0))
             f = self.scale_factor(x, self.ref)
         else:
-            p0 = nst.p_p0
-        r = y - f * p0
-        d = {"tracker": _fwd(H_t, x[self.slices["tracker"]], y[None])[0]} if jac else None
+            p_p0 = nst.p_p0
+        r = p_p0_read - f * p_p0
+        d = {"tracker": _fwd(H_p0_tcs, x[self.slices["tracker"]], p_p0_read[None])[0]} if jac else None
         name = f"scale:{self.ref}"
         if jac and nst.in_print and name in self.slices:
-            d[name] = -p0[:, None]
+            d[name] = -p_p0[:, None]
         if nst.normal_only is not None:
             r = np.array([nst.normal_only @ r])
             d = {k: nst.normal_only[None] @ v for k, v in d.items()} if jac else None
         return r, d
 
     def _robot_terms(self, kind, c: Capture, cons: dict, robots: dict, jac: bool):
-        T, yaw, pitch, roll, dR = robots[c.index]
+        H_tcs_rcs, yaw, pitch, roll, dR = robots[c.index]
         name = f"robot:{c.index}"
         nr = 6 if self.tilt else 4
         if kind == "reflector":
-            r = transform_points(T, self.refl_rcs)[0] - c.refl_tcs
+            r = transform_points(H_tcs_rcs, self.refl_rcs)[0] - c.refl_tcs
             if not jac:
                 return r, None
             d = np.zeros((3, nr))
@@ -479,5 +485,5 @@ class Problem:
         if b.kind == "chain":
             return self.block_pose(x, f"image:{b.index}") @ inv_H(H_p_p0)
         c = next(c for c in self.captures if c.index == b.index)
-        T = self.robot_pose(x, c, {})[0]
-        return self.block_pose(x, "X") @ inv_H(T) @ inv_H(self.block_pose(x, "tracker")) @ inv_H(H_p_p0)
+        H_tcs_rcs = self.robot_pose(x, c, {})[0]
+        return self.block_pose(x, "H_ccs_rcs") @ inv_H(H_tcs_rcs) @ inv_H(self.block_pose(x, "tracker")) @ inv_H(H_p_p0)

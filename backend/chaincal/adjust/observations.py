@@ -124,7 +124,7 @@ def observations(bundle: Bundle, result: dict, s: AdjustSettings, inputs: dict |
                                "robot captures", camera=c["camera"]))
         if p in H_p_p0:
             Xs.append(np.array(c["H_ccs_pn"], float) @ H_p_p0[p] @ H_p0_tcs @ T)
-    starts["X"] = Xs[0] if len(Xs) == 1 else mean_pose(np.array(Xs))
+    starts["H_ccs_rcs"] = Xs[0] if len(Xs) == 1 else mean_pose(np.array(Xs))
     if isinstance(s.corner_sigma, (int, float)):
         for b in corners:
             b.sigma = float(s.corner_sigma)

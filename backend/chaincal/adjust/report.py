@@ -24,7 +24,7 @@ from .solve import jacobian
 def random_covariance(Ninv: np.ndarray, prob: Problem) -> np.ndarray:
     """Covariance (6, 6) of ``H_ccs_rcs`` without systematic terms, reported units (deg, mm),
     from the inverse normal matrix ``Ninv`` (n, n) of ``prob``."""
-    sx = prob.slices["X"]
+    sx = prob.slices["H_ccs_rcs"]
     return _D @ Ninv[sx, sx] @ _D
 
 
@@ -37,11 +37,11 @@ def report(prob: Problem, x, res, result, flags, s: AdjustSettings, n_iter, plat
     J = jacobian(prob, x)
     N = J.T @ J
     Ninv = np.linalg.inv(N)
-    sx = prob.slices["X"]
+    sx = prob.slices["H_ccs_rcs"]
     A = Ninv[sx, :]  # (6, n)
-    X = prob.block_pose(x, "X")
+    H_ccs_rcs = prob.block_pose(x, "H_ccs_rcs")
     C_rand = random_covariance(Ninv, prob)
-    G = inverse_jacobian(X)
+    G = inverse_jacobian(H_ccs_rcs)
     budget, C_sys, sens_out = _budget(prob, x, J, A)
     C_tot = C_rand + C_sys
     var_tot = np.diag(C_tot)
@@ -75,12 +75,12 @@ def report(prob: Problem, x, res, result, flags, s: AdjustSettings, n_iter, plat
     obs = result["calibration_object"]["observed_plate"]
     H_pn_p0 = prob.plate_pose(x, obs)
     H_seq = np.array(result["H_ccs_rcs"], float)
-    dt, dr = pose_difference(X, H_seq)
+    dt, dr = pose_difference(H_ccs_rcs, H_seq)
     return {
         "method": "joint sparse nonlinear least squares (scipy least_squares, "
                   f"{s.loss} loss with f_scale {s.f_scale} sigma, then linear loss without outliers)",
-        "H_ccs_rcs": X.tolist(),
-        "H_rcs_ccs": inv_H(X).tolist(),
+        "H_ccs_rcs": H_ccs_rcs.tolist(),
+        "H_rcs_ccs": inv_H(H_ccs_rcs).tolist(),
         "H_pn_p0": H_pn_p0.tolist(),
         "H_p0_tcs": H_p0_tcs.tolist(),
         "plates": {p: prob.plate_pose(x, p).tolist() for p in [prob.ref] + [k.split(":")[1] for k in prob.slices if k.startswith("plate:")]},
