@@ -60,17 +60,18 @@ def test_answer_is_the_cores(server, computed):
             assert len(cand["robot_pose"]["reflector_tcs"]) == 3
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "known failure: after DELETE /api/robots/{id}/target the session still reports the robot's "
-    "target (seen once robots became one by name); not yet traced, the later target tests share the state"))
 def test_target_session_robot_default_stored_and_audited(server, computed):
     _, _, sid, res = computed
     with server.client() as c:
         robot = c.get(f"/api/sessions/{sid}").json()["robot_detail"]["id"]
-        r = c.put(f"/api/robots/{robot}/target", json={"translation_mm": 5.0, "rotation_deg": 0.5})
+        # A robot target twice the delivered sigma (which holds the systematic terms) is reached.
+        sg = res["adjusted"]["sigmas"]["H_ccs_rcs"]
+        loose = {"translation_mm": round(2 * float(np.linalg.norm(sg["translation_mm"])), 1),
+                 "rotation_deg": round(2 * float(np.linalg.norm(sg["rotation_deg"])), 2)}
+        r = c.put(f"/api/robots/{robot}/target", json=loose)
         assert r.status_code == 200 and r.json()["source"] == "robot"
         out = c.get(f"/api/sessions/{sid}/next-best").json()
-        assert out["target"] == {"translation_mm": 5.0, "rotation_deg": 0.5, "source": "robot"}
+        assert out["target"] == {**loose, "source": "robot"}
         assert out["current"]["reached"] is True
         r = c.put(f"/api/sessions/{sid}/target", json={"translation_mm": 0.2, "rotation_deg": 0.01})
         assert r.json() == {"translation_mm": 0.2, "rotation_deg": 0.01, "source": "session"}
@@ -85,9 +86,6 @@ def test_target_session_robot_default_stored_and_audited(server, computed):
         assert "guidance target of the session cleared" in words
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "known failure: after DELETE /api/robots/{id}/target the session still reports the robot's "
-    "target (seen once robots became one by name); not yet traced, the later target tests share the state"))
 @pytest.mark.parametrize("body, field", [({"translation_mm": -1, "rotation_deg": 0.05}, "translation_mm"),
                                          ({"translation_mm": 1.0}, "rotation_deg"),
                                          ({"translation_mm": 1.0, "rotation_deg": 0.05, "x": 1}, "x")])
