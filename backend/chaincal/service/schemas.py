@@ -412,6 +412,9 @@ class ObjectSummary(Out):
     reference_plate: str
     plates: list[str]
     n_chain: int
+    cameras: dict[str, CameraOut] = Field(default_factory=dict, description=(
+        "The object's cameras by name (the chain camera): a new session reusing the object takes "
+        "these by default, as a session camera of that name must agree in model, size, K and dist"))
     frozen: bool
     session_ids: list[int]
     created_at: UTCDateTime

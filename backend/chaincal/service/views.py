@@ -87,6 +87,7 @@ def object_summary(db: Session, obj: m.CalibrationObject) -> s.ObjectSummary:
         m.CalibrationSession.object_id == obj.id).order_by(m.CalibrationSession.id)))
     return s.ObjectSummary(id=obj.id, name=obj.name, reference_plate=obj.reference_plate,
                            plates=[p.key for p in obj.plates], n_chain=len(obj.chain),
+                           cameras={c.key: camera_out(c.camera) for c in obj.cameras},
                            frozen=object_frozen(db, obj.id), session_ids=sessions, created_at=obj.created_at)
 
 

@@ -2344,6 +2344,13 @@ export interface components {
         /** ObjectSummary */
         ObjectSummary: {
             /**
+             * Cameras
+             * @description The object's cameras by name (the chain camera): a new session reusing the object takes these by default, as a session camera of that name must agree in model, size, K and dist
+             */
+            cameras?: {
+                [key: string]: components["schemas"]["CameraOut"];
+            };
+            /**
              * Created At
              * Format: date-time
              */

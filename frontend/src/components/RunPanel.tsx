@@ -112,7 +112,9 @@ export function useJobFollower() {
 }
 
 export function RunPanel(props: { label?: string; disabled?: boolean; testid?: string }) {
-  const { state, dispatch } = useWizard();
+  const { state, dispatch, detail } = useWizard();
+  // What the service still needs: it would refuse the run (409), so Run is off and says why.
+  const blocked = detail?.completeness && !detail.completeness.complete ? detail.completeness.missing.map((m) => m.message) : [];
   const { follow } = useJobFollower();
   const [error, setError] = useState<string | null>(null);
   // Set synchronously on the first tap: a second tap before the answer does nothing (the service
@@ -148,11 +150,14 @@ export function RunPanel(props: { label?: string; disabled?: boolean; testid?: s
   return (
     <div data-testid={`${tid}-panel`}>
       <div className="row" style={{ alignItems: 'center' }}>
-        <button type="button" className="btn primary" data-testid={`${tid}-button`} disabled={props.disabled || !!running || sending || state.readOnly} onClick={run}>
+        <button type="button" className="btn primary" data-testid={`${tid}-button`} disabled={props.disabled || blocked.length > 0 || !!running || sending || state.readOnly} onClick={run}>
           {running || sending ? 'Running…' : props.label ?? 'Run the calibration'}
         </button>
         {job && <span className="hint" data-testid={`${tid}-job-state`}>job {job.id}: {job.state}</span>}
       </div>
+      {blocked.length > 0 && !props.disabled && !state.readOnly && (
+        <p className="hint" data-testid={`${tid}-blocked`}>Run is off until this is fixed: {blocked.join('; ')}.</p>
+      )}
       {running && <div style={{ marginTop: '0.5rem' }}><ProgressBar value={job!.progress} label={job!.message || job!.state} testid={`${tid}-progress`} /></div>}
       {failed && <div ref={failRef}><Msg kind="error" testid={`${tid}-failed`}>The run failed: {job.error ?? job.message}</Msg></div>}
       {error && <Msg kind="error" testid={`${tid}-error`}>{error}</Msg>}

@@ -30,14 +30,13 @@ export function poseIn(p: ReturnType<typeof robotPose>) {
 }
 
 export function CaptureStep() {
-  const { state, dispatch, detail } = useWizard();
+  const { state, dispatch } = useWizard();
   const ro = state.readOnly;
   const plate = observedPlate(state);
   const camera = robotCameraKey(state);
   const status = stepStatus(state, 3);
   const pending = status.missing.filter((m) => m !== 'run the calibration');
   const result = state.result as { H_ccs_rcs?: Mat4; captures?: { index: number; rms_px?: number; corners?: number }[]; warnings?: string[] } | null;
-  const incomplete = detail?.completeness && !detail.completeness.complete ? detail.completeness.missing : [];
   return (
     <div>
       <p className="hint">The robot camera photographs the observed plate {plate}; for each image give the robot pose: the tracker reading of the robot's reflector and the heading, or the whole H_tcs_rcs.</p>
@@ -51,9 +50,6 @@ export function CaptureStep() {
       <NextBestView prefer="capture" />
       <Card title="Calibrate" testid="calibrate-card">
         <MissingList items={pending} testid="capture-missing" />
-        {incomplete.length > 0 && pending.length === 0 && (
-          <Msg kind="warn" testid="server-missing">The service still needs: {incomplete.map((m) => m.message).join('; ')}</Msg>
-        )}
         <RunPanel disabled={pending.length > 0} testid="run" />
         {result?.H_ccs_rcs && (
           <div style={{ marginTop: '0.75rem' }}>

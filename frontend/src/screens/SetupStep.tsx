@@ -35,7 +35,21 @@ export function SetupStep() {
     api.listObjects().then(setObjects).catch(() => setObjects([]));
   }, [locked]);
 
-  const problems = setupProblems(state).filter((p) => !(objectId && p.field.startsWith('plates')));
+  const object = objects.find((o) => String(o.id) === objectId) ?? null;
+  const problems = [
+    ...setupProblems(state).filter((p) => !(objectId && p.field.startsWith('plates'))),
+    ...(object ? objectCameraProblems(state.setup.cameras, object) : []),
+  ];
+  /** Reusing an object: its cameras (the chain camera) are the session's cameras of those names. */
+  const chooseObject = (id: string) => {
+    setObjectId(id);
+    const o = objects.find((x) => String(x.id) === id);
+    for (const [key, cam] of Object.entries(o?.cameras ?? {})) {
+      const c = state.setup.cameras.find((x) => x.key === key);
+      if (!c) continue;
+      dispatch({ type: 'setCamera', key, patch: { ...cameraDraft(key, cam.spec, `calibration object ${o!.id}: ${cam.source ?? cam.name}`, cam.id), role: c.role } });
+    }
+  };
   const plateOptions: PlateOption[] = state.setup.chainOrder.map((n) => state.setup.plates.find((p) => p.name === n)).filter((p): p is PlateDraft => !!p).map((p) => ({ name: p.name, spec: specOrNull(p) }));
 
   const create = async () => {
@@ -129,7 +143,7 @@ export function SetupStep() {
         {!locked && objects.length > 0 && (
           <label className="field" style={{ marginBottom: '0.6rem' }}>
             <span className="lbl">Calibration object</span>
-            <select data-testid="object-select" value={objectId} onChange={(e) => setObjectId(e.target.value)}>
+            <select data-testid="object-select" value={objectId} onChange={(e) => chooseObject(e.target.value)}>
               <option value="">New plates (a new calibration object)</option>
               {objects.map((o) => (
                 <option key={o.id} value={o.id}>
@@ -140,7 +154,10 @@ export function SetupStep() {
           </label>
         )}
         {objectId ? (
-          <Msg kind="info">The plates, chain images, nests and tracker readings of object {objectId} are reused.</Msg>
+          <Msg kind="info" testid="object-reused">
+            The plates, chain images, nests and tracker readings of object {objectId} are reused
+            {Object.keys(object?.cameras ?? {}).length > 0 && <>, and its camera{Object.keys(object!.cameras!).length > 1 ? 's' : ''} {Object.keys(object!.cameras!).map((k) => `“${k}”`).join(', ')} (the chain images were taken with it)</>}.
+          </Msg>
         ) : (
           <PlatesEditor locked={locked} />
         )}
@@ -159,6 +176,30 @@ export function SetupStep() {
       )}
     </div>
   );
+}
+
+/** A session camera named like one of the reused object's cameras must be that camera (model,
+ * size, K and dist; the source does not matter): the service would otherwise refuse the run. */
+export function objectCameraProblems(cameras: CameraDraft[], object: ObjectSummary): { field: string; message: string }[] {
+  const out: { field: string; message: string }[] = [];
+  for (const c of cameras) {
+    const o = object.cameras?.[c.key];
+    if (!o) continue;
+    let spec;
+    try {
+      spec = cameraSpec(c);
+    } catch {
+      continue; // the camera's own problem is listed already
+    }
+    const trim = (d: number[]) => { const x = [...d]; while (x.length && x[x.length - 1] === 0) x.pop(); return x; };
+    const same = spec.width === o.spec.width && spec.height === o.spec.height
+      && JSON.stringify(spec.K) === JSON.stringify(o.spec.K.map((r) => r.map(Number)))
+      && JSON.stringify(trim(spec.dist ?? [])) === JSON.stringify(trim((o.spec.dist ?? []).map(Number)));
+    if (!same) {
+      out.push({ field: `cameras.${c.key}`, message: `camera “${c.key}” differs from the camera “${c.key}” of calibration object ${object.id} (its chain images were taken with that one): choose the object again to take its camera` });
+    }
+  }
+  return out;
 }
 
 function specOrNull(p: PlateDraft) {
