@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from chaincal.bundle import load_bundle
-from chaincal.checks import Check, capture_checks, CheckSettings, failing, lever_arm_checks
+from chaincal import budget_groups as bg
+from chaincal.checks import Check, capture_checks, CheckSettings, capture_sigmas, failing, lever_arm_checks
 from chaincal.geometry import Rz_deg, inv_H, make_H
 from chaincal.pipeline import run_pipeline
 from test_service_support import simulated
@@ -40,6 +41,27 @@ def _run(folder, tmp_path, edit):
 def test_clean_bundle_passes(folder, tmp_path):
     r, bad = _run(folder, tmp_path, lambda d: None)
     assert bad == [] and r["solution"] == "adjusted"
+
+
+def test_capture_sigma_is_read_from_the_adjustments_budget(folder, tmp_path):
+    """The captures' tolerance comes from the budget groups the adjustment makes (shared names,
+    :mod:`chaincal.budget_groups`): a renamed group cannot silently leave only the floors."""
+    r, _ = _run(folder, tmp_path, lambda d: None)
+    adj = r["adjusted"]
+    names = {g["group"] for g in adj["budget"]["groups"]}
+    assert set(bg.PER_CAPTURE) <= names
+    s_r, s_t = capture_sigmas(adj, 3)
+    own = [g["H_rcs_ccs"]["sigma"] for g in adj["budget"]["groups"] if g["group"] in bg.PER_CAPTURE]
+    s = np.array(own)
+    assert s_t == pytest.approx(math.sqrt(3 * np.sum(s[:, 3:] ** 2)), rel=1e-12) and s_t > 0
+    assert s_r == pytest.approx(math.sqrt(3 * np.sum(s[:, :3] ** 2)), rel=1e-12) and s_r > 0
+    # a budget without them is an error, not a skipped check
+    renamed = {**adj, "budget": {**adj["budget"], "groups": [
+        {**g, "group": g["group"].upper()} for g in adj["budget"]["groups"]]}}
+    with pytest.raises(ValueError, match="robot captures"):
+        capture_sigmas(renamed, 3)
+    assert capture_sigmas(None, 3) == (0.0, 0.0)
+    assert capture_sigmas({**adj, "converged": False}, 3) == (0.0, 0.0)
 
 
 def test_reflector_reading_in_metres(folder, tmp_path):

@@ -17,6 +17,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from . import budget_groups as bg
 from .geometry import (CameraModel, inv_H, mean_pose, point_to_line_distance, pose_difference,
                        transform_points)
 
@@ -343,24 +344,25 @@ def evaluation_checks(H_ccs_rcs: np.ndarray, shots: Sequence[tuple[np.ndarray, n
 SIGMA_SANE_DEG, SIGMA_SANE_MM = 5.0, 500.0  # per-capture sigmas beyond these are no measurement
 
 
-def _capture_sigmas(adjusted: dict | None, n: int) -> tuple[float, float]:
-    """Per-capture sigma (rotation deg, camera-centre translation mm) from the adjustment budget."""
-    try:
-        var_r = var_t = 0.0
-        found = False
-        for g in adjusted["budget"]["groups"]:
-            if g.get("kind") == "random" and g.get("group") in ("robot captures", "robot pose readings"):
-                s = np.asarray(g["H_rcs_ccs"]["sigma"], float)
-                var_r += float(np.sum(s[:3] ** 2))
-                var_t += float(np.sum(s[3:] ** 2))
-                found = True
-        s_r, s_t = math.sqrt(var_r * n), math.sqrt(var_t * n)
-        # an adjustment that went astray (e.g. on a heading typed 1000x) gives no usable sigma:
-        # then the floors alone decide
-        if found and adjusted.get("converged", True) and s_r < SIGMA_SANE_DEG and s_t < SIGMA_SANE_MM:
-            return s_r, s_t
-    except (KeyError, TypeError, ValueError, IndexError):
-        pass
+def capture_sigmas(adjusted: dict | None, n: int) -> tuple[float, float]:
+    """Per-capture sigma (rotation deg, camera-centre translation mm) from the adjustment budget.
+
+    The variance of the budget groups that are each capture's own (:data:`.budget_groups.
+    PER_CAPTURE`, random, H_rcs_ccs along the RCS axes) times the number of captures ``n``.
+    (0, 0) -- the floors alone decide -- without an adjustment (None), when it did not converge
+    or when its sigma is no measurement (beyond ``SIGMA_SANE_*``: e.g. on a heading typed 1000x).
+    A budget without those groups is an error of the adjustment's output, not a reason to skip
+    the check: it raises ``ValueError``.
+    """
+    if not adjusted:
+        return 0.0, 0.0
+    groups = [g for g in adjusted["budget"]["groups"] if g["kind"] == "random" and g["group"] in bg.PER_CAPTURE]
+    if not groups:
+        raise ValueError(f"the adjustment's budget has none of the groups {bg.PER_CAPTURE}")
+    s = np.array([g["H_rcs_ccs"]["sigma"] for g in groups], float)  # (groups, 6) deg, mm
+    s_r, s_t = math.sqrt(float(np.sum(s[:, :3] ** 2)) * n), math.sqrt(float(np.sum(s[:, 3:] ** 2)) * n)
+    if adjusted.get("converged", True) and s_r < SIGMA_SANE_DEG and s_t < SIGMA_SANE_MM:
+        return s_r, s_t
     return 0.0, 0.0
 
 
@@ -392,7 +394,7 @@ def capture_checks(captures: Sequence[dict], readings: Sequence, adjusted: dict 
     if n < 2:
         return []
     H = [inv_H(np.asarray(c["H_ccs_rcs"], float)) for c in captures]  # H_rcs_ccs per capture
-    s_r, s_t = _capture_sigmas(adjusted, n)
+    s_r, s_t = capture_sigmas(adjusted, n)
     k = settings.capture_sigma_factor * math.sqrt(2.0)
     tol_r = max(k * s_r, settings.capture_floor_deg)
     tol_t = max(k * s_t, settings.capture_floor_mm)

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import budget_groups as bg
 from .adjust import AdjustSettings, adjusted_problem, one_blas_thread
 from .adjust.model import Capture, Corners, Problem
 from .adjust.report import consider_covariance, consider_jacobian, random_covariance
@@ -197,7 +198,7 @@ class Session:
                                             CHAIN_ANGLE_RANGE) for p in (a, b)):
                     continue
                 H_acs_p0n = inv_H(H_p0_cam)
-                blocks = [self.corners_block("chain", p, cam, H_acs_p0n, next_j, f"chain link {'-'.join(pair)}")
+                blocks = [self.corners_block("chain", p, cam, H_acs_p0n, next_j, bg.chain_link('-'.join(pair)))
                           for p in (a, b)]
                 pred = self.predict({next_j: H_acs_p0n}, blocks)
                 dist_m = np.linalg.norm(eye - target) / 1000.0
@@ -247,7 +248,7 @@ class Session:
             like = self.prob.captures[0]  # the new pose stands on the same floor as the others
             cap = Capture(k_new, "next-best capture", refl, yaw, sig_refl, T, tilt_sigma=like.tilt_sigma,
                           tilt_held=like.tilt_held)
-            block = self.corners_block("capture", self.observed, cam_name, inv_H(H_p0_ccs), k_new, "robot captures")
+            block = self.corners_block("capture", self.observed, cam_name, inv_H(H_p0_ccs), k_new, bg.ROBOT_CAPTURES)
             pred = self.predict(blocks=[block], new_captures=[cap])
             out.append({"kind": "capture", "camera": cam_name, "plate": self.observed,
                         "robot_pose": {"reflector_tcs": refl.tolist(), "yaw_deg": _wrap(yaw)},

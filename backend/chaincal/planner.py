@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import budget_groups as bg
 from .adjust import AXES, AdjustSettings, _pose_error, adjust_result, tracker_sigma_mm
 from .bundle import Bundle, ImageSource
 from .geometry import CameraModel, inv_H, make_H, transform_points
@@ -264,7 +265,7 @@ def scale_analysis(design: dict) -> dict:
     adj = adjust_result(bundle, res, s)
     # with the scales estimated, a plate held as not observable is in the budget with its prior
     # sigma (PlateScale.held_sigma): its group is the effect of unmeasured prints
-    g = [g for g in adj["budget"]["groups"] if g["group"] == "systematic: plate print scale"]
+    g = [g for g in adj["budget"]["groups"] if g["group"] == bg.PRINT_SCALE]
     eff = _norm3(g[0]["H_ccs_rcs"]["sigma"][3:]) if g else 0.0
     return {"plate_scale": adj["plate_scale"], "print_scale_effect_mm": eff,
             "sigma_translation_mm": _norm3(adj["sigmas"]["H_ccs_rcs"]["translation_mm"])}
@@ -468,11 +469,11 @@ def plan(design: dict) -> dict:
                      + f"  {r['dominant_group']}")
     best = min(rows, key=lambda r: r["sigma_translation_mm"])
     base = rows[0]
-    advice = {"chain link": "more images of that link from different viewpoints, or a shorter chain",
-              "robot captures": "more robot captures",
-              "robot pose readings": "a more precise heading or a wider spread of the capture poses",
-              "tracker registration": "more or better spread nests",
-              "systematic": "controlling that systematic effect (it does not average out)"}
+    advice = {bg.CHAIN_LINK: "more images of that link from different viewpoints, or a shorter chain",
+              bg.ROBOT_CAPTURES: "more robot captures",
+              bg.ROBOT_POSE_READINGS: "a more precise heading or a wider spread of the capture poses",
+              bg.TRACKER_REGISTRATION: "more or better spread nests",
+              bg.SYSTEMATIC: "controlling that systematic effect (it does not average out)"}
     dom = best["dominant_group"] or ""
     tip = next((v for k, v in advice.items() if dom.startswith(k)), "more observations there")
     rec = (f"Best predicted: '{best['name']}' with sigma_t {best['sigma_translation_mm']:.3f} mm and sigma_r "

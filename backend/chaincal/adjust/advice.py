@@ -11,35 +11,37 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import budget_groups as bg
+
 MIN_SHARE = 0.05  # terms below 5 % of the variance get no advice
 
 
 def action(group: str, inputs: dict) -> str:
     """The operator's action that cuts ``group`` (a budget group name)."""
-    if group == "systematic: plate print scale":
+    if group == bg.PRINT_SCALE:
         return ("measure the plates across their squares and enter plate_scale.<plate> (factor and sigma), "
                 "or take the captures from robot positions further apart (or use nest stereo) so that the "
                 "calibration estimates the print scales")
-    if group.startswith(("systematic: floor tilt", "floor tilt")):
+    if bg.is_floor_tilt(group):
         return "give the robot's IMU roll and pitch with each pose (robot_pose.imu_roll_deg / imu_pitch_deg)"
-    if group.startswith("systematic:") and group.endswith("camera intrinsics"):
-        cam = group[len("systematic: "):-len(" camera intrinsics")]
+    cam = bg.intrinsics_camera(group)
+    if cam is not None:
         src = ((inputs.get("cameras") or {}).get(cam) or {}).get("source")
         if src == "default":
             return (f"enter the {cam} camera's std_deviations from its calibration (the default was used), "
                     "or recalibrate it with more, tilted views")
         return f"recalibrate the {cam} camera with more, tilted views covering the whole image"
-    if group == "systematic: heading offset":
+    if group == bg.HEADING_OFFSET:
         return "turn the robot through more headings in the heading alignment"
-    if group == "systematic: tracker levelling":
+    if group == bg.TRACKER_LEVELLING:
         return "level the tracker (or measure its tilt)"
-    if group == "robot captures":
+    if group == bg.ROBOT_CAPTURES:
         return "take more robot captures, from robot positions further apart"
-    if group.startswith("chain link"):
+    if group.startswith(bg.CHAIN_LINK):
         return f"take more images of {group} from different viewpoints"
-    if group == "tracker registration":
+    if group == bg.TRACKER_REGISTRATION:
         return "register the tracker with more nests, further apart"
-    if group == "robot pose readings":
+    if group == bg.ROBOT_POSE_READINGS:
         return "read the robot poses more precisely (heading, reflector)"
     return "reduce this term"
 

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import coo_matrix, lil_matrix
 
+from .. import budget_groups as bg
 from ..geometry import CameraModel, inv_H, make_H, transform_points
 from .lie import Rx, Ry, Rz, dRx, dRy, dRz, left_jacobian, pose, project, skew, wrap_rad
 from .settings import AdjustSettings
@@ -469,13 +470,13 @@ class Problem:
             if kind == "corners":
                 name = obj.group
             elif kind == "nest":
-                name = "tracker registration"
+                name = bg.TRACKER_REGISTRATION
             elif kind == "scale_prior":
-                name = "plate scale prior"
+                name = bg.PLATE_SCALE_PRIOR
             elif kind == "tilt":
-                name = "floor tilt (per pose, estimated)"
+                name = bg.FLOOR_TILT_ESTIMATED
             else:
-                name = "robot pose readings"
+                name = bg.ROBOT_POSE_READINGS
             g.setdefault(name, []).extend(range(sl.start, sl.stop))
         return {k: np.array(v, int) for k, v in g.items()}
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .. import budget_groups as bg
 from ..bundle import Bundle
 from ..geometry import CameraModel, inv_H, make_H, mean_pose, pose_difference, register_points, transform_points
 from .lie import Rz, project, yaw_deg
@@ -50,7 +51,7 @@ class Observations:
                 continue
             sig = sc.held_sigma(s)
             if sig > 0:
-                out.append((f"scale:{p}", "systematic: plate print scale", sig))
+                out.append((f"scale:{p}", bg.PRINT_SCALE, sig))
         return out
 
 
@@ -89,7 +90,7 @@ def observations(bundle: Bundle, result: dict, s: AdjustSettings, inputs: dict |
             sig = max(float(l["rms_px"][p]) / math.sqrt(2), s.corner_sigma_floor_px)
             corners.append(Corners("chain", l["image"], p, cams[l["camera"]], ids, specs[p].corners_mm()[ids],
                                    np.asarray(det["corners_px"], float).reshape(-1, 2), sig, j,
-                                   f"chain link {pair}", camera=l["camera"]))
+                                   bg.chain_link(pair), camera=l["camera"]))
     H_p0_tcs = np.array(co["H_p0_tcs"], float)
     starts["tracker"] = H_p0_tcs
     nests = []
@@ -121,7 +122,7 @@ def observations(bundle: Bundle, result: dict, s: AdjustSettings, inputs: dict |
         corners.append(Corners("capture", c["image"], p, cams[c["camera"]], ids, specs[p].corners_mm()[ids],
                                np.asarray(det["corners_px"], float).reshape(-1, 2),
                                max(float(c["rms_px"]) / math.sqrt(2), s.corner_sigma_floor_px), k,
-                               "robot captures", camera=c["camera"]))
+                               bg.ROBOT_CAPTURES, camera=c["camera"]))
         if p in H_p_p0:
             Xs.append(np.array(c["H_ccs_pn"], float) @ H_p_p0[p] @ H_p0_tcs @ T)
     starts["H_ccs_rcs"] = Xs[0] if len(Xs) == 1 else mean_pose(np.array(Xs))
@@ -133,18 +134,18 @@ def observations(bundle: Bundle, result: dict, s: AdjustSettings, inputs: dict |
     consider = []
     if (s.robot_tilt_systematic_deg or 0) > 0 and not all(c.imu_tilt for c in captures):
         sg = math.radians(s.robot_tilt_systematic_deg)
-        consider += [("robot_roll", "systematic: floor tilt (common to the poses)", sg),
-                     ("robot_pitch", "systematic: floor tilt (common to the poses)", sg)]
+        consider += [("robot_roll", bg.FLOOR_TILT_COMMON, sg),
+                     ("robot_pitch", bg.FLOOR_TILT_COMMON, sg)]
     if s.tracker_levelling_deg > 0:
-        consider += [("level_x", "systematic: tracker levelling", math.radians(s.tracker_levelling_deg)),
-                     ("level_y", "systematic: tracker levelling", math.radians(s.tracker_levelling_deg))]
+        consider += [("level_x", bg.TRACKER_LEVELLING, math.radians(s.tracker_levelling_deg)),
+                     ("level_y", bg.TRACKER_LEVELLING, math.radians(s.tracker_levelling_deg))]
     hs = s.heading_offset_sigma_deg
     if hs is None and result.get("heading_alignment"):
         ha = result["heading_alignment"]
         n_r = max(len(ha.get("residuals_deg", [])), 1)
         hs = max(float(ha.get("rms_deg", 0.0)), s.heading_sigma_deg) / math.sqrt(n_r)
     if hs:
-        consider.append(("yaw_bias", "systematic: heading offset", math.radians(hs)))
+        consider.append(("yaw_bias", bg.HEADING_OFFSET, math.radians(hs)))
     consider += tilt_consider(captures) + intrinsics_consider(inputs, {b.camera for b in corners})
     measured = bundle.plate_scale or {}
     scales = {p: (PlateScale(p, measured[p].factor, measured[p].sigma, True) if p in measured

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from .. import budget_groups as bg
 from ..bundle import Bundle, PoseReading
 from .settings import (DEFAULT_FLOOR_TILT_DEG, DEFAULT_IMU_TILT_SIGMA_DEG, AdjustSettings,
                        default_std_deviations)
@@ -95,8 +96,8 @@ def tilt_consider(captures) -> list[tuple[str, str, float]]:
     out = []
     for c in captures:
         if c.tilt_held > 0:
-            out += [(f"tilt_pitch:{c.index}", "systematic: floor tilt (per pose)", c.tilt_held),
-                    (f"tilt_roll:{c.index}", "systematic: floor tilt (per pose)", c.tilt_held)]
+            out += [(f"tilt_pitch:{c.index}", bg.FLOOR_TILT_PER_POSE, c.tilt_held),
+                    (f"tilt_roll:{c.index}", bg.FLOOR_TILT_PER_POSE, c.tilt_held)]
     return out
 
 
@@ -107,6 +108,6 @@ def intrinsics_consider(inputs: dict, cameras: set[str]) -> list[tuple[str, str,
     out = []
     for name in sorted(cameras):
         sd = inputs["cameras"][name]["std_deviations"]
-        out += [(f"intr:{name}:{k}", f"systematic: {name} camera intrinsics", float(v))
+        out += [(f"intr:{name}:{k}", bg.camera_intrinsics(name), float(v))
                 for k, v in enumerate(sd) if v > 0]
     return out
