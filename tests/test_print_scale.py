@@ -90,12 +90,9 @@ def test_random_spread_is_reproducible_and_bounded():
     assert set(print_scales("A", 7).values()) == {1.0}
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "known failure: chain/01.png of Scene A seed 4 at scale 0.1 differs between print_scale None and "
-    "{'P1': 1.0} since the simulator gained the floor-tilt/intrinsics streams and the chain-view "
-    "redraw; not yet traced"))
 def test_without_print_error_the_scene_is_unchanged(tmp_path):
-    """print_scale 1 (the default) renders byte-identical images: no stream moved."""
+    """print_scale 1 (the default) renders byte-identical images: no stream moved. The second
+    scene is rendered in the same process after the first: no texture of the first is reused."""
     t1 = simulate_scene("A", 4, tmp_path / "a", scale=0.1, captures=1)
     t2 = simulate_scene("A", 4, tmp_path / "b", scale=0.1, captures=1, print_scale={"P1": 1.0})
     for rel in ("chain/01.png", "chain/02.png", "robot/01.png", "session.json"):

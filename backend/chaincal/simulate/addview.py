@@ -27,7 +27,7 @@ from ..bundle import CameraSpec
 from ..geometry import Rz_deg, inv_H, make_H, transform_points
 from ..targets import PlateSpec
 from .cameras import YAW_SIGMA_DEG, tracker_sigma_mm
-from .render import ScenePlate, render_view
+from .render import ScenePlate, new_scene, render_view
 from .visibility import plate_detectable
 
 REF_MARGIN_MM, PLATE_MARGIN_MM = 32.0, 20.0  # the white borders of the scenes' plates (layout)
@@ -109,6 +109,7 @@ def render_suggested(bundle_dir: Path, view: dict, seed: int = 0, noise: bool = 
     truth = json.loads((folder / "truth.json").read_text())
     cam_name, cam, H_w_cam, targets, plates, _ = _scene_view(session, truth, view)
     rng = np.random.default_rng([int(seed), 2025])
+    new_scene()  # as the command line renders it, whatever this process rendered before
     return render_view(cam, inv_H(H_w_cam), plates, rng, noise), cam_name, targets
 
 
@@ -137,6 +138,7 @@ def add_view(bundle_dir: Path, view: dict, seed: int = 0, noise: bool = True) ->
     truth = json.loads((folder / "truth.json").read_text())
     cam_name, cam, H_w_cam, targets, plates, H_tcs_rcs = _scene_view(session, truth, view)
     rng = np.random.default_rng([int(seed), 2025])
+    new_scene()  # as the command line renders it, whatever this process rendered before
     img = render_view(cam, inv_H(H_w_cam), plates, rng, noise)
     sub = "chain" if H_tcs_rcs is None else "robot"
     rel = _next_name(folder, sub)

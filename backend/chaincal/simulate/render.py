@@ -68,8 +68,18 @@ class ScenePlate:
         return (-m, -m, sx + m, sy + m)
 
 
+#: Plate textures by (plate, print, texel count, margin, nests). A texture is blurred for the
+#: sampling of the view that first asked for it and reused by later views with the same texel
+#: count, so what a view looks like depends on the views rendered before it: a scene clears the
+#: cache when it starts (:func:`new_scene`), so it renders the same in any process and after any
+#: other scene.
 _TEXTURES: dict = {}
 _NORM_GRIDS: dict = {}
+
+
+def new_scene() -> None:
+    """Forget the textures of earlier scenes (call before rendering a scene's first view)."""
+    _TEXTURES.clear()
 
 
 def _texture(plate: ScenePlate, px_per_mm_img: float):

@@ -20,7 +20,7 @@ from ..geometry import CameraModel, Rz_deg, inv_H, make_H, transform_points
 from .cameras import NEST_OFFSET_MM, aux_camera, print_scales, robot_camera, stated_camera, stated_std_deviations
 from .layout import _centre, _layout, _nest_camera, _sample_chain_camera
 from .readings import _Floor, _l, _Readings, _Setup, _Streams
-from .render import ScenePlate, render_view
+from .render import ScenePlate, new_scene, render_view
 from .robot import _captures, _evaluation, _heading_alignment, _make_robot
 
 BUNDLE_FORMAT = "chaincal-bundle/1"
@@ -262,6 +262,7 @@ def simulate_scene(scene: str, seed: int, out_dir: Path, scale: float = 1.0, cap
     (out_dir / "chain").mkdir(parents=True, exist_ok=True)
     (out_dir / "robot").mkdir(parents=True, exist_ok=True)
     rng = _Streams.spawn(scene, seed)
+    new_scene()  # textures of an earlier scene in this process would change the images
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
 
