@@ -8,13 +8,15 @@ their stated standard deviations.
   below 30) and the evaluation consistency check is quiet.
 
 The same bundle claiming its plates measured exactly (factor 1, sigma 1e-5) has a squared
-Mahalanobis distance of 618, but the evaluation consistency check does not fire on it (chi2 37.1
-for 20 dof, limit 45.3): the shots' own floor tilt at 2-4 m dominates their e_perp
-(docs/adjustment.md, Limitations).
+Mahalanobis distance of several hundred, and the evaluation consistency check fires on it: the
+shots' own floor tilt at 2-4 m dominates their e_perp (all offsets: chi2 37.1 for 20 dof, below
+the limit), but along the directions an error of the calibration moves them the disagreement
+stands out (docs/adjustment.md, evaluation consistency check).
 """
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -72,3 +74,19 @@ def test_honest_cell_sigma_holds_and_check_is_quiet(cell):
     assert res["solution_sigma"]["includes_systematic"]
     assert d2 < 30
     assert cons["status"] == "pass", cons["message"]
+
+
+def test_plates_claimed_exact_but_printed_off_fire_the_check(cell, tmp_path):
+    out, truth = cell
+    dst = tmp_path / "claimed"
+    shutil.copytree(out, dst)
+    doc = json.loads((dst / "session.json").read_text())
+    doc["plate_scale"] = {p: {"factor": 1.0, "sigma": 1e-5} for p in PRINTS}
+    (dst / "session.json").write_text(json.dumps(doc))
+    res = _run(dst)
+    d2 = _d2(res, truth)
+    cons = _check(res, "evaluation.consistency")
+    print(f"\nplates claimed exact: d2 {d2:.1f}; {cons['message']}")
+    assert d2 > 100  # the sigma is wrong ...
+    assert cons["status"] == "warn", cons["message"]  # ... and the check says so
+    assert "calibration's directions" in cons["message"] and "plate_scale" in cons["message"]

@@ -5,6 +5,7 @@ those of each session's own result. Against a real server on the test store."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -100,3 +101,44 @@ def test_history_of_an_unnamed_robot_is_its_own(client, bundles):
     assert body["robot_name"] is None
     h = client.get(f"/api/robots/{body['robot_id']}/history").json()
     assert h["robot_ids"] == [body["robot_id"]] and h["n_sessions"] == 1 and h["entries"] == []
+
+
+def test_robot_tilt_sigmas_and_imu_readings_reach_the_adjustment(client, bundles, tmp_path):
+    """The robot's floor tilt and IMU sigmas [deg] and the poses' IMU roll/pitch: refused naming the
+    field when they are no tilt in degrees, kept by POST /api/robots and by a bundle import, and
+    used by the adjustment of the session."""
+    base = {"name": "AMR-tilt", "reflector_rcs": [10.0, 0.0, 400.0]}
+    for key, bad in (("floor_tilt_sigma_deg", 3.0), ("imu_tilt_sigma_deg", -0.1), ("floor_tilt_sigma_deg", "x")):
+        r = client.post("/api/robots", json={**base, key: bad})
+        assert r.status_code == 422, r.text
+        assert r.json()["detail"][0]["loc"] == ["body", key], r.json()
+    assert "degrees between 0 and 2" in client.post("/api/robots", json={**base, "floor_tilt_sigma_deg": 3.0}
+                                                    ).json()["detail"][0]["msg"]
+    r = client.post("/api/robots", json={**base, "floor_tilt_sigma_deg": 0.1, "imu_tilt_sigma_deg": 0.03})
+    assert r.status_code == 201, r.text
+    assert (r.json()["floor_tilt_sigma_deg"], r.json()["imu_tilt_sigma_deg"]) == (0.1, 0.03)
+    # a pose's IMU roll/pitch: in degrees, and both of them
+    pose = {"reflector_tcs": [1000.0, 0.0, 500.0], "yaw_deg": 10.0}
+    for extra, loc, words in (({"imu_roll_deg": 30.0, "imu_pitch_deg": 0.0}, ["robot_pose", "imu_roll_deg"], "radians?"),
+                              ({"imu_roll_deg": 0.1}, ["robot_pose"], "give both imu_roll_deg and imu_pitch_deg")):
+        r = client.post("/api/sessions/1/captures", json={"image_id": 1, "camera": "robot", "plate": "P1",
+                                                          "robot_pose": {**pose, **extra}})
+        assert r.status_code == 422, r.text
+        err = r.json()["detail"][0]
+        assert err["loc"] == ["body", *loc] and words in err["msg"], err
+    # a bundle that states them: the import keeps them and the run uses them
+    folder = tmp_path / "tilt"
+    shutil.copytree(bundles[0], folder)
+    doc = json.loads((folder / "session.json").read_text())
+    doc["robot"].update(name="AMR-imu", floor_tilt_sigma_deg=0.08, imu_tilt_sigma_deg=0.03)
+    for c in doc["captures"]:
+        c["robot_pose"].update(imu_roll_deg=0.01, imu_pitch_deg=-0.02)
+    (folder / "session.json").write_text(json.dumps(doc))
+    r = post_bundle(client, folder)
+    assert r.status_code == 201, r.text
+    robot = client.get(f"/api/robots/{r.json()['robot_id']}").json()
+    assert (robot["floor_tilt_sigma_deg"], robot["imu_tilt_sigma_deg"]) == (0.08, 0.03)
+    res = run(client, r.json()["session_id"])
+    inputs = res["adjusted"]["uncertainty_inputs"]
+    assert inputs["floor_tilt_sigma_deg"] == {"value": 0.08, "source": "bundle"}
+    assert inputs["imu_tilt_sigma_deg"] == {"value": 0.03, "source": "bundle", "used": True}

@@ -13,9 +13,12 @@ against the predicted covariance:
   (``heading_sigma_deg``) and its roll/pitch: the floor's tilt, half of its variance common to
   every shot, half per shot (as in the adjustment).
 
-``chi2 = d^T P^+ d`` with ``dof = rank P`` (2 per shot). Above the 99.9 % quantile the check warns
-and names the size (``sqrt(chi2 / dof)``: how many times the offsets exceed their prediction) and
-the likely causes: a systematic error the sigma does not cover.
+``chi2 = d^T P^+ d`` with ``dof = rank P`` (2 per shot), and the same offsets along the directions
+an error of the calibration moves them (:func:`chi2_tests`: at most 6 dof, so the sharper test of
+an error the sigma does not cover, e.g. plates claimed measured but printed off). When either
+lies above its quantile (99.95 % each, 99.9 % together) the check warns and names the size
+(``sqrt(chi2 / dof)``: how many times the offsets exceed their prediction) and the likely causes:
+a systematic error the sigma does not cover.
 
 Pure core. Lengths mm, angles deg, pixels px.
 """
@@ -69,6 +72,14 @@ def predicted(X: np.ndarray, C: np.ndarray, shots: Sequence[tuple[np.ndarray, np
               cameras: Sequence[CameraModel], p_tcs: np.ndarray, reflector_rcs: np.ndarray,
               tilt_sigma_deg: float, heading_sigma_deg: float, pick_sigma_px: float):
     """Stacked perpendicular offsets ``d`` (3M,) and their predicted covariance ``P`` (3M, 3M)."""
+    d, P, _ = _predicted(X, C, shots, cameras, p_tcs, reflector_rcs, tilt_sigma_deg, heading_sigma_deg,
+                         pick_sigma_px)
+    return d, P
+
+
+def _predicted(X, C, shots, cameras, p_tcs, reflector_rcs, tilt_sigma_deg, heading_sigma_deg, pick_sigma_px):
+    """``(d (3M,), P (3M, 3M), A (3M, 6))``: :func:`predicted` and ``A = d d / d (error of
+    H_ccs_rcs)`` [mm/deg, mm/mm] (left perturbation about the CCS axes, as ``C``)."""
     M = len(shots)
     d = np.zeros(3 * M)
     A = np.zeros((3 * M, 6))
@@ -94,7 +105,33 @@ def predicted(X: np.ndarray, C: np.ndarray, shots: Sequence[tuple[np.ndarray, np
         pix = (pick_sigma_px * float(np.linalg.norm(p)) / f) ** 2
         P[sl, sl] += B @ s2 @ B.T + pix * Pi
     P += A @ C @ A.T + G @ G.T * (tilt_sigma_deg**2 / 2)
-    return d, P
+    return d, P, A
+
+
+def chi2_tests(d: np.ndarray, P: np.ndarray, A: np.ndarray):
+    """``((chi2, dof, limit) of all offsets, (chi2, dof, limit) along the calibration's directions)``.
+
+    Whitened by ``P`` (``z``, standard normal when the sigma is honest), all offsets give
+    ``|z|^2`` over ``rank P`` dof. An error of the calibration itself moves every shot through
+    ``A`` (3M, 6): its whole signal lies in the (at most 6-dimensional) span of the whitened
+    ``A``, while the shots' own errors (floor tilt, tapped pixel) spread over all ``rank P``. The
+    projection of ``z`` on that span is again a chi-square (its rank as dof) when the sigma is
+    honest, and keeps the calibration's signal with 6 instead of 2M dof: the sharper test of
+    what the check is for. Each is tested at ``1 - (1 - QUANTILE) / 2`` (together at most
+    ``1 - QUANTILE`` false alarms on honest data).
+    """
+    w, V = np.linalg.eigh(0.5 * (P + P.T))
+    keep = w > 1e-9 * max(w.max(), 1e-300)
+    sq = np.sqrt(w[keep])
+    z = (V[:, keep].T @ d) / sq
+    Aw = (V[:, keep].T @ A) / sq[:, None]
+    U, sv, _ = np.linalg.svd(Aw, full_matrices=False)
+    Q = U[:, sv > 1e-9 * max(sv.max(initial=0.0), 1e-300)]
+    q = 1.0 - (1.0 - QUANTILE) / 2.0
+    chi2, dof = float(z @ z), int(keep.sum())
+    zc = Q.T @ z
+    chi2_c, dof_c = float(zc @ zc), int(Q.shape[1])
+    return (chi2, dof, chi2_quantile(q, dof)), (chi2_c, dof_c, chi2_quantile(q, max(dof_c, 1)))
 
 
 def chi2_quantile(q: float, dof: int) -> float:
@@ -122,28 +159,28 @@ def sigma_consistency_check(X: np.ndarray, C: np.ndarray, shots, cameras, p_tcs,
     if not shots:
         return None
     X, C = np.asarray(X, float), np.asarray(C, float)
-    d, P = predicted(X, C, shots, cameras, np.asarray(p_tcs, float), np.asarray(reflector_rcs, float),
-                     tilt_sigma_deg, heading_sigma_deg, pick_sigma_px)
-    w, V = np.linalg.eigh(0.5 * (P + P.T))
-    keep = w > 1e-9 * max(w.max(), 1e-300)
-    z = (V[:, keep].T @ d) / np.sqrt(w[keep])
-    chi2, dof = float(z @ z), int(keep.sum())
-    lim = chi2_quantile(QUANTILE, dof)
-    ratio = math.sqrt(chi2 / dof)
+    d, P, A = _predicted(X, C, shots, cameras, np.asarray(p_tcs, float), np.asarray(reflector_rcs, float),
+                         tilt_sigma_deg, heading_sigma_deg, pick_sigma_px)
+    (chi2, dof, lim), (chi2_c, dof_c, lim_c) = chi2_tests(d, P, A)
+    ratio, size = math.sqrt(chi2 / dof), "the offsets are"
+    if chi2_c / lim_c > chi2 / lim:  # the calibration's own directions disagree most
+        ratio, size = math.sqrt(chi2_c / dof_c), "along the calibration's directions they are"
     e_perp = [float(np.linalg.norm(d[3 * k:3 * k + 3])) for k in range(len(shots))]
     rms = math.sqrt(float(np.mean(np.square(e_perp))))
     pred = math.sqrt(float(np.trace(P)) / len(shots))
-    if chi2 <= lim:
+    both = (f"chi2 {chi2:.1f} for {dof} dof, limit {lim:.1f}; along the calibration's {dof_c} directions "
+            f"chi2 {chi2_c:.1f}, limit {lim_c:.1f}")
+    if chi2 <= lim and chi2_c <= lim_c:
         return Check(CHECK_ID, "pass",
                      f"the {len(shots)} evaluation shots agree with the delivered sigma (e_perp RMS {rms:.2f} mm, "
-                     f"predicted {pred:.2f} mm; chi2 {chi2:.1f} for {dof} dof, limit {lim:.1f})",
-                     "evaluation.shots", chi2, lim, "chi2")
+                     f"predicted {pred:.2f} mm; {both})",
+                     "evaluation.shots", max(chi2 / lim, chi2_c / lim_c), 1.0, "x limit")
     covers = ", ".join(t for t in terms if t.startswith("systematic")) or "no systematic term"
     return Check(CHECK_ID, "warn",
                  f"the evaluation shots disagree with the delivered sigma: e_perp RMS {rms:.2f} mm where "
-                 f"{pred:.2f} mm is predicted, {ratio:.1f} times the predicted size (chi2 {chi2:.0f} for {dof} dof, "
-                 f"limit {lim:.0f}). A systematic error is not covered by the sigma (it includes {covers}); likely "
+                 f"{pred:.2f} mm is predicted; {size} {ratio:.1f} times their predicted size ({both}). A systematic "
+                 f"error is not covered by the sigma (it includes {covers}); likely "
                  "causes: plates printed off their size while plate_scale claims them measured, camera "
                  "intrinsics worse than their std_deviations, a floor tilt above robot.floor_tilt_sigma_deg, "
                  "or a wrong reference point or tapped shots",
-                 "evaluation.shots", chi2, lim, "chi2")
+                 "evaluation.shots", max(chi2 / lim, chi2_c / lim_c), 1.0, "x limit")

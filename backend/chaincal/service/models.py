@@ -97,6 +97,9 @@ class Robot(Base):
     # precision target of the next-best-view guidance for this robot's sessions (None: default)
     target_translation_mm: Mapped[float | None] = mapped_column(Float, nullable=True)
     target_rotation_deg: Mapped[float | None] = mapped_column(Float, nullable=True)
+    # what the cell knows of its tilts (None: the adjustment's defaults, docs/adjustment.md)
+    floor_tilt_sigma_deg: Mapped[float | None] = mapped_column(Float, nullable=True)
+    imu_tilt_sigma_deg: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 # ------------------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_serializer, model_validator
 
-from ..bundle import CameraSpec, PoseReading
+from ..bundle import MAX_IMU_TILT_DEG, MAX_TILT_SIGMA_DEG, CameraSpec, PoseReading
 from ..targets import PlateSpec
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -140,16 +140,42 @@ class PlateOut(Out):
     created_at: UTCDateTime
 
 
+def _tilt_sigma(v: float | None) -> float | None:
+    if v is not None and not 0 <= v <= MAX_TILT_SIGMA_DEG:
+        raise ValueError(f"a tilt sigma in degrees between 0 and {MAX_TILT_SIGMA_DEG:g} (e.g. 0.05; got {v}: "
+                         "mrad, arcmin or a percentage?)")
+    return v
+
+
+def _imu_tilt(v: float | None) -> float | None:
+    if v is not None and abs(v) > MAX_IMU_TILT_DEG:
+        raise ValueError(f"a floor robot tilts a few degrees at most (|value| <= {MAX_IMU_TILT_DEG:g} deg; "
+                         f"got {v}: radians?)")
+    return v
+
+
+TiltSigmaDeg = Annotated[Finite | None, AfterValidator(_tilt_sigma)]
+ImuTiltDeg = Annotated[Finite | None, AfterValidator(_imu_tilt)]
+
+
 class RobotIn(In):
     name: str | None = Field(None, max_length=200)
     reflector_rcs: Vec3 = Field(description="Reflector centre in RCS (lever arm)")
     units: LengthUnits = "mm"
+    floor_tilt_sigma_deg: TiltSigmaDeg = Field(None, description=(
+        "1-sigma of the floor's tilt of the robot at its poses, per horizontal axis [deg] (0-2); "
+        "default 0.05 (a good factory floor), 0 for a floor known flat"))
+    imu_tilt_sigma_deg: TiltSigmaDeg = Field(None, description=(
+        "1-sigma of the robot IMU's roll and pitch readings (robot_pose.imu_roll_deg / imu_pitch_deg) "
+        "[deg] (0-2); default 0.02"))
 
 
 class RobotOut(Out):
     id: int
     name: str | None
     reflector_rcs: Vec3 = Field(description="[mm]")
+    floor_tilt_sigma_deg: float | None = Field(None, description="[deg] (None: the default, 0.05)")
+    imu_tilt_sigma_deg: float | None = Field(None, description="[deg] (None: the default, 0.02)")
     created_at: UTCDateTime
 
 
@@ -244,7 +270,17 @@ class PoseIn(In):
     measured_at: UTCDateTime | None = None
     yaw_deg: Finite | None = Field(None, description="Yaw of the RCS x axis about the TCS z axis")
     imu_yaw_deg: Finite | None = Field(None, description="IMU heading (needs heading readings)")
+    imu_roll_deg: ImuTiltDeg = Field(None, description=(
+        "Roll (about the robot's x axis) read by its IMU [deg]; with imu_pitch_deg the pose uses them "
+        "instead of zero (sigma: the robot's imu_tilt_sigma_deg)"))
+    imu_pitch_deg: ImuTiltDeg = Field(None, description="Pitch (about the robot's y axis) read by its IMU [deg]")
     H_tcs_rcs: Matrix4 | None = None
+
+    @model_validator(mode="after")
+    def _imu_tilt_pair(self):
+        if (self.imu_roll_deg is None) != (self.imu_pitch_deg is None):
+            raise ValueError("give both imu_roll_deg and imu_pitch_deg [deg] (or neither)")
+        return self
 
 
 class CaptureIn(In):

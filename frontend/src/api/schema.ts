@@ -2649,6 +2649,16 @@ export interface components {
             /** H Tcs Rcs */
             H_tcs_rcs?: number[][] | null;
             /**
+             * Imu Pitch Deg
+             * @description Pitch (about the robot's y axis) read by its IMU [deg]
+             */
+            imu_pitch_deg?: number | null;
+            /**
+             * Imu Roll Deg
+             * @description Roll (about the robot's x axis) read by its IMU [deg]; with imu_pitch_deg the pose uses them instead of zero (sigma: the robot's imu_tilt_sigma_deg)
+             */
+            imu_roll_deg?: number | null;
+            /**
              * Imu Yaw Deg
              * @description IMU heading (needs heading readings)
              */
@@ -2962,6 +2972,16 @@ export interface components {
         };
         /** RobotIn */
         RobotIn: {
+            /**
+             * Floor Tilt Sigma Deg
+             * @description 1-sigma of the floor's tilt of the robot at its poses, per horizontal axis [deg] (0-2); default 0.05 (a good factory floor), 0 for a floor known flat
+             */
+            floor_tilt_sigma_deg?: number | null;
+            /**
+             * Imu Tilt Sigma Deg
+             * @description 1-sigma of the robot IMU's roll and pitch readings (robot_pose.imu_roll_deg / imu_pitch_deg) [deg] (0-2); default 0.02
+             */
+            imu_tilt_sigma_deg?: number | null;
             /** Name */
             name?: string | null;
             /**
@@ -2983,8 +3003,18 @@ export interface components {
              * Format: date-time
              */
             created_at: string;
+            /**
+             * Floor Tilt Sigma Deg
+             * @description [deg] (None: the default, 0.05)
+             */
+            floor_tilt_sigma_deg?: number | null;
             /** Id */
             id: number;
+            /**
+             * Imu Tilt Sigma Deg
+             * @description [deg] (None: the default, 0.02)
+             */
+            imu_tilt_sigma_deg?: number | null;
             /** Name */
             name: string | null;
             /**

@@ -79,7 +79,8 @@ def list_robots(dbm: Database = Depends(get_dbm)) -> list[s.RobotOut]:
 @router.post("/robots", status_code=201, response_model=s.RobotOut)
 def create_robot(body: s.RobotIn, dbm: Database = Depends(get_dbm)) -> s.RobotOut:
     with dbm.write() as db:
-        return views.robot_out(store.robot_row(db, body.name, store.to_mm(body.reflector_rcs, body.units, field="reflector_rcs")))
+        return views.robot_out(store.robot_row(db, body.name, store.to_mm(body.reflector_rcs, body.units, field="reflector_rcs"),
+                                               body.floor_tilt_sigma_deg, body.imu_tilt_sigma_deg))
 
 
 @router.get("/robots/{robot_id}/history", response_model=s.RobotHistory, responses=ERR,

@@ -74,6 +74,9 @@ def assemble_bundle(sess: m.CalibrationSession) -> tuple[dict, dict[str, int], l
     robot: dict[str, Any] = {"reflector_rcs": list(sess.robot.reflector_rcs)}
     if sess.robot.name is not None:
         robot["name"] = sess.robot.name
+    for key in ("floor_tilt_sigma_deg", "imu_tilt_sigma_deg"):
+        if getattr(sess.robot, key) is not None:
+            robot[key] = getattr(sess.robot, key)
     doc["robot"] = robot
     doc["captures"] = [{"image": c.filename, "camera": c.camera_key, "plate": c.plate_key,
                         "robot_pose": dict(c.robot_pose)} for c in sess.captures]

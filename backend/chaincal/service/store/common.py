@@ -159,13 +159,16 @@ def plate_row(db: Session, name: str, spec: PlateSpec) -> m.Plate:
     return row
 
 
-def robot_row(db: Session, name: str | None, reflector_rcs: list[float]) -> m.Robot:
-    """A robot with this name and lever arm: the existing one or a new row."""
+def robot_row(db: Session, name: str | None, reflector_rcs: list[float],
+              floor_tilt_sigma_deg: float | None = None, imu_tilt_sigma_deg: float | None = None) -> m.Robot:
+    """A robot with this name, lever arm [mm] and tilt sigmas [deg]: the existing one or a new row."""
     if name is not None:
         for r in db.scalars(select(m.Robot).where(m.Robot.name == name)):
-            if list(r.reflector_rcs) == list(reflector_rcs):
+            if (list(r.reflector_rcs) == list(reflector_rcs) and r.floor_tilt_sigma_deg == floor_tilt_sigma_deg
+                    and r.imu_tilt_sigma_deg == imu_tilt_sigma_deg):
                 return r
-    row = m.Robot(name=name, reflector_rcs=list(reflector_rcs))
+    row = m.Robot(name=name, reflector_rcs=list(reflector_rcs), floor_tilt_sigma_deg=floor_tilt_sigma_deg,
+                  imu_tilt_sigma_deg=imu_tilt_sigma_deg)
     db.add(row)
     db.flush()
     return row

@@ -35,8 +35,9 @@ def _pose_doc(p: s.PoseIn, field: str) -> dict:
         d["reflector_tcs"] = to_mm(p.reflector_tcs, p.units, field=f"{field}.reflector_tcs")
     if p.yaw_deg is not None:
         d["yaw_deg"] = p.yaw_deg
-    if p.imu_yaw_deg is not None:
-        d["imu_yaw_deg"] = p.imu_yaw_deg
+    for key in ("imu_yaw_deg", "imu_roll_deg", "imu_pitch_deg"):
+        if getattr(p, key) is not None:
+            d[key] = getattr(p, key)
     try:
         return PoseReading.model_validate(d).model_dump(exclude_none=True, mode="json")
     except ValidationError as e:

@@ -26,7 +26,8 @@ def create_session(dbm: Database, body: s.SessionCreate) -> int:
         if body.robot_id is not None:
             robot = get_or_404(db, m.Robot, body.robot_id, "robot_id", "robot")
         else:
-            robot = robot_row(db, body.robot.name, to_mm(body.robot.reflector_rcs, body.robot.units, field="robot.reflector_rcs"))
+            robot = robot_row(db, body.robot.name, to_mm(body.robot.reflector_rcs, body.robot.units, field="robot.reflector_rcs"),
+                              body.robot.floor_tilt_sigma_deg, body.robot.imu_tilt_sigma_deg)
         if body.object_id is not None:
             obj = get_or_404(db, m.CalibrationObject, body.object_id, "object_id", "calibration object")
         else:

@@ -187,7 +187,8 @@ def _store_bundle(dbm: Database, lb: LoadedBundle, infos: dict[str, tuple[ImageI
                 image_ids[name], created = store_image_file(db, info, path)
             new += int(created)
         cams = {k: camera_row(db, k, spec) for k, spec in b.cameras.items()}
-        robot = robot_row(db, robot_name, list(b.robot.reflector_rcs))
+        robot = robot_row(db, robot_name, list(b.robot.reflector_rcs), b.robot.floor_tilt_sigma_deg,
+                          b.robot.imu_tilt_sigma_deg)
         obj = m.CalibrationObject(name=b.name, reference_plate=b.reference_plate,
                                   nest_source="stereo" if b.nest_stereo else "plate")
         db.add(obj)
