@@ -1,4 +1,5 @@
-import { useEffect } from 'react';
+import { useEffect, useRef } from 'react';
+import { ConnectionBanner, useReachable } from './components/Connection';
 import { navigate, useRoute } from './route';
 import { WizardProvider, useWizard } from './state/context';
 import { trueStepStatus } from './state/truth';
@@ -16,12 +17,15 @@ import { RobotHistoryPage } from './screens/RobotHistory';
 import { Msg } from './components/ui';
 import { LoginGate, useAuth } from './components/Login';
 import { api } from './api/service';
+import { PermissionsContext, ROLE_REASON, permissions, usePermissions } from './state/roles';
 
 export function App() {
   const route = useRoute();
   const auth = useAuth();
   const me = auth.me;
+  const perms = permissions(me);
   return (
+    <PermissionsContext.Provider value={perms}>
     <div className="app">
       <header className="topbar">
         <a className="brand" href="#/" data-testid="nav-home">
@@ -45,11 +49,12 @@ export function App() {
             <a className="btn" href="#/planner" data-testid="nav-planner" aria-current={route.page === 'planner' ? 'page' : undefined}>Planner</a>
           </nav>
         )}
-        {route.page !== 'new' && me?.authenticated && (
+        {route.page !== 'new' && me?.authenticated && perms.edit && (
           <a className="btn" href="#/new" data-testid="nav-new">New calibration</a>
         )}
       </header>
       <main className="main">
+        <ConnectionBanner />
         <LoginGate auth={auth}>
         {route.page === 'list' && <SessionsList />}
         {route.page === 'studies' && <StudiesPage />}
@@ -69,6 +74,7 @@ export function App() {
         </LoginGate>
       </main>
     </div>
+    </PermissionsContext.Provider>
   );
 }
 
@@ -133,7 +139,15 @@ function StepNav() {
 }
 
 function Wizard() {
-  const { state, loading, loadError } = useWizard();
+  const { state, loading, loadError, refresh, localEdits, discardEdits } = useWizard();
+  const perms = usePermissions();
+  // The service answers again after a lost connection: show what it holds now.
+  const up = useReachable();
+  const wasUp = useRef(up);
+  useEffect(() => {
+    if (up && !wasUp.current) void refresh();
+    wasUp.current = up;
+  }, [up, refresh]);
   // A step change shows the new step from its top (not at the old step's scroll position).
   useEffect(() => {
     window.scrollTo(0, 0);
@@ -141,13 +155,24 @@ function Wizard() {
   return (
     <>
       <Stepper />
-      {state.readOnly && state.sessionId && (
+      {!perms.edit && (
+        <Msg kind="info" testid="role-banner">
+          Signed in as {perms.role}: the inputs are shown read-only ({ROLE_REASON}).{perms.signOff && state.sessionId && state.step !== 5 ? <> <a href={`#/s/${state.sessionId}/5${state.readOnly ? '?view=1' : ''}`}>Review and sign off the result</a></> : null}
+        </Msg>
+      )}
+      {perms.edit && state.readOnly && state.sessionId && (
         <Msg kind="info" testid="readonly-banner">
           Read-only review of session {state.sessionId}. {state.step !== 5 && <a href={`#/s/${state.sessionId}/5?view=1`}>See the result</a>}
         </Msg>
       )}
       {loadError && <Msg kind="error" testid="load-error">{loadError}</Msg>}
       {loading && <p className="muted" data-testid="loading">Loading the session…</p>}
+      {localEdits.length > 0 && (
+        <Msg kind="warn" testid="draft-notice">
+          This page shows your edits on this tablet, not yet stored: {localEdits.join('; ')}.{' '}
+          <button type="button" className="btn small" data-testid="discard-edits" onClick={discardEdits}>Discard my edits</button>
+        </Msg>
+      )}
       {state.notice && <Msg kind={state.notice.kind === 'error' ? 'error' : 'info'} testid="notice">{state.notice.text}</Msg>}
       <div data-testid={`screen-${STEPS[state.step].key}`}>
         <h1>{state.step}. {STEPS[state.step].title}</h1>

@@ -75,6 +75,27 @@ export function setUnauthorizedHandler(f: (() => void) | null): void {
   onUnauthorized = f;
 }
 
+/** Whether the service answered the latest request (false: a network error, the tablet or the
+ * service is offline). Listeners hear every change; the wizard's connection banner uses it. */
+let reachable = true;
+const connectionListeners = new Set<(up: boolean) => void>();
+export function serviceReachable(): boolean {
+  return reachable;
+}
+export function onConnectionChange(f: (up: boolean) => void): () => void {
+  connectionListeners.add(f);
+  return () => connectionListeners.delete(f);
+}
+function setReachable(up: boolean): void {
+  if (up === reachable) return;
+  reachable = up;
+  for (const f of connectionListeners) f(up);
+}
+/** A refusal because the service could not be reached (no answer at all). */
+export function isUnreachable(e: unknown): boolean {
+  return e instanceof ApiError && e.status === 0;
+}
+
 export async function request<T>(path: string, opts: RequestOptions = {}): Promise<T> {
   const method = opts.method ?? (opts.json !== undefined || opts.form ? 'POST' : 'GET');
   const init: RequestInit = { method, signal: opts.signal, credentials: 'same-origin', headers: { Accept: 'application/json' } };
@@ -93,8 +114,10 @@ export async function request<T>(path: string, opts: RequestOptions = {}): Promi
     res = await fetch(url(path, opts.query), init);
   } catch (e) {
     if ((e as Error).name === 'AbortError') throw e;
+    setReachable(false);
     throw new ApiError(0, 'The service cannot be reached: check the tablet\'s connection. Your entries are kept on this tablet.');
   }
+  setReachable(true);
   const text = await res.text();
   let body: unknown = null;
   if (text) {

@@ -6,6 +6,7 @@ import { ApiError } from '../api/client';
 import { api } from '../api/service';
 import { navigate } from '../route';
 import type { Check, SyncState } from '../state/truth';
+import { roleBlock, usePermissions } from '../state/roles';
 import { Badge, Msg } from './ui';
 
 const KIND = { fail: 'error', warn: 'warn', pass: 'ok' } as const;
@@ -87,6 +88,7 @@ export function RevisionAction(props: { sessionId: string; step: number; testid?
   const tid = props.testid ?? 'new-revision';
   const [error, setError] = useState<string | null>(null);
   const [busy, setBusy] = useState(false);
+  const roleOff = roleBlock(usePermissions(), 'edit');
   return (
     <div data-testid={tid} className="fieldset">
       <p>
@@ -98,7 +100,8 @@ export function RevisionAction(props: { sessionId: string; step: number; testid?
         type="button"
         className="btn primary"
         data-testid={`${tid}-button`}
-        disabled={busy}
+        disabled={busy || !!roleOff}
+        title={roleOff ? `New revision is off: ${roleOff}` : undefined}
         onClick={async () => {
           setBusy(true);
           setError(null);

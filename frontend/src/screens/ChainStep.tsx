@@ -4,7 +4,8 @@
  * several images can lose a bad one (the run leaves it out with a warning); a link without a
  * usable image stops the run. */
 import { useEffect, useRef, useState } from 'react';
-import { ApiError } from '../api/client';
+import { ApiError, isUnreachable } from '../api/client';
+import { clearLost, markLost } from '../components/Connection';
 import { api } from '../api/service';
 import { ChainGraph, type LinkStatus } from '../components/charts';
 import { DetectionPreview, PlateLegend } from '../components/images';
@@ -33,6 +34,9 @@ export function ChainStep() {
   const [camera, setCamera] = useState(() => auxCameraKey(state));
   const asked = useRef(new Set<string>());
   const pairs = state.chain.links.map((x) => x.plates);
+  /** Uploads that got no answer (the connection dropped), by link: the file, the image it was to
+   * replace, and the chain items the service held before (to tell whether it landed after all). */
+  const [lost, setLost] = useState<Record<number, { file: File; replaces?: LinkImage; known: string[] }>>({});
 
   // Images stored without detections (e.g. imported bundles): ask the service once per image.
   useEffect(() => {
@@ -54,6 +58,7 @@ export function ChainStep() {
    * (a refused file leaves the stored image as it was). */
   const upload = async (index: number, file: File, replaces?: LinkImage) => {
     const link = state.chain.links[index];
+    const known = state.chain.links.flatMap((l) => l.images.map((x) => x.image.itemId ?? ''));
     dispatch({ type: 'linkUploading', index });
     try {
       const img = await api.uploadImage(file);
@@ -76,11 +81,40 @@ export function ChainStep() {
       });
       void refresh();
     } catch (e) {
+      if (isUnreachable(e)) {
+        // No answer: the file may or may not be stored. Retry asks the service first.
+        setLost((m) => ({ ...m, [index]: { file, replaces, known } }));
+        markLost(file.name);
+        dispatch({ type: 'linkError', index, error: `${file.name} was not stored: the connection to the service was lost. Retry sends it again (once the service answers; nothing is stored twice).` });
+        return;
+      }
       dispatch({ type: 'linkError', index, error: e instanceof ApiError ? e.message : String(e) });
       if (await onStale(e, `${replaces ? 'replace' : 'add'} the image of link ${index + 1}`)) return;
       // The page shows what the service holds, whatever was refused.
       void refresh();
     }
+  };
+
+  /** Send a lost upload again, unless the service stored it before the connection dropped. */
+  const retry = async (index: number) => {
+    const l = lost[index];
+    if (!l) return;
+    const d = await refresh();
+    if (!d) return; // still no answer: the message stays
+    const link = state.chain.links[index];
+    const landed = d.object.chain.find((c) => c.plates[0] === link.plates[0] && c.plates[1] === link.plates[1]
+      && !l.known.includes(String(c.id)) && (c.filename.split('/').pop() ?? '').endsWith(l.file.name));
+    setLost((m) => {
+      const { [index]: _gone, ...rest } = m;
+      return rest;
+    });
+    clearLost(l.file.name);
+    if (landed) {
+      dispatch({ type: 'linkError', index, error: null });
+      dispatch({ type: 'notice', notice: { kind: 'info', text: `${l.file.name} had reached the service before the connection dropped: it is stored once, not sent again.` } });
+      return;
+    }
+    await upload(index, l.file, l.replaces);
   };
 
   const remove = async (index: number, li: LinkImage) => {
@@ -144,6 +178,11 @@ export function ChainStep() {
         >
           <p className="hint">Photograph {l.plates[0]} and {l.plates[1]} together with the auxiliary camera, both plates whole and sharp.</p>
           {l.error && <Msg kind="error" testid={`link-${i}-error`}>{l.error}</Msg>}
+          {lost[i] && !state.readOnly && (
+            <button type="button" className="btn primary" data-testid={`link-${i}-retry`} disabled={l.uploading} onClick={() => void retry(i)}>
+              Retry {lost[i].file.name}
+            </button>
+          )}
           {l.images.map((li, k) => (
             <LinkImageView
               key={li.image.itemId ?? li.image.imageId}

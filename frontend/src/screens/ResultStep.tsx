@@ -12,6 +12,7 @@ import { resultChecks, type Check } from '../state/truth';
 import type { Mat4 } from '../lib/pose';
 import { fmt } from '../lib/units';
 import { useWizard } from '../state/context';
+import { roleBlock, usePermissions } from '../state/roles';
 import { robotCameraKey } from '../state/wizard';
 import { EvaluationTable } from './EvaluationStep';
 import { AdjustmentBlock } from '../results/Adjustment';
@@ -39,6 +40,7 @@ interface ResultDoc {
 
 export function ResultStep() {
   const { state, detail, refresh } = useWizard();
+  const perms = usePermissions();
   const r = state.result as ResultDoc | null;
   const id = state.sessionId!;
   const [downloads, setDownloads] = useState<{ name: string; filename: string; url: string; kind: string }[]>([]);
@@ -156,7 +158,7 @@ export function ResultStep() {
         <AuditTrail sessionId={id} refreshKey={`${resultId}-${finalised?.finalised_at ?? ''}`} testid="audit" />
       </Card>
 
-      {!finalised && !state.readOnly && <FinaliseCard sessionId={id} checks={resultChecks(r)} stale={stale} onDone={refresh} />}
+      {!finalised && (!state.readOnly || !perms.edit) && <FinaliseCard sessionId={id} checks={resultChecks(r)} stale={stale} onDone={refresh} />}
     </div>
   );
 }
@@ -179,6 +181,7 @@ function FinaliseCard(props: { sessionId: string; checks: Check[]; stale: string
   const [needReason, setNeedReason] = useState(failing.length > 0);
   const [error, setError] = useState<string | null>(null);
   const [busy, setBusy] = useState(false);
+  const roleOff = roleBlock(usePermissions(), 'signOff');
   useEffect(() => {
     const f = props.checks.filter((c) => c.status === 'fail');
     setFailing(f);
@@ -212,7 +215,8 @@ function FinaliseCard(props: { sessionId: string; checks: Check[]; stale: string
       <p className="hint">Finalising makes the session and its calibration object immutable; later edits create a new revision.</p>
       {!open && error && <Msg kind="error" testid="finalise-error">{error}</Msg>}
       {props.stale.length > 0 && <p className="hint" data-testid="finalise-stale">Finalise is off: the result is out of date (run again first).</p>}
-      <button type="button" className="btn" data-testid="finalise" disabled={props.stale.length > 0} onClick={() => { setError(null); setOpen(true); }}>Finalise…</button>
+      {roleOff && <p className="hint" data-testid="finalise-role">Finalise is off: {roleOff}.</p>}
+      <button type="button" className="btn" data-testid="finalise" disabled={props.stale.length > 0 || !!roleOff} title={roleOff ? `Finalise is off: ${roleOff}` : undefined} onClick={() => { setError(null); setOpen(true); }}>Finalise…</button>
       {open && (
         <ConfirmDialog
           title={needReason ? 'Finalise despite failing checks?' : 'Finalise this calibration?'}

@@ -7,6 +7,7 @@ import { api, type RobotOut, type SessionSummary } from '../api/service';
 import { Badge, Card, FileButton, Msg } from '../components/ui';
 import { navigate } from '../route';
 import { fmt } from '../lib/units';
+import { roleBlock, usePermissions } from '../state/roles';
 
 /** Rows per page of the sessions list. */
 export const PAGE = 50;
@@ -25,6 +26,7 @@ function stateBadge(s: string) {
 }
 
 export function SessionsList() {
+  const perms = usePermissions();
   const [robots, setRobots] = useState<RobotOut[]>([]);
   const [robotId, setRobotId] = useState('');
   const [state, setState] = useState('');
@@ -139,14 +141,18 @@ export function SessionsList() {
         title="Sessions"
         actions={
           <>
-            <FileButton
-              label={busy ? 'Importing…' : 'Import bundle (zip)'}
-              accept=".zip,application/zip"
-              testid="import-bundle"
-              disabled={busy}
-              onFiles={([f]) => doImport(f)}
-            />
-            <a className="btn primary" href="#/new" data-testid="start-new">New calibration</a>
+            {perms.edit ? (
+              <>
+                <FileButton
+                  label={busy ? 'Importing…' : 'Import bundle (zip)'}
+                  accept=".zip,application/zip"
+                  testid="import-bundle"
+                  disabled={busy}
+                  onFiles={([f]) => doImport(f)}
+                />
+                <a className="btn primary" href="#/new" data-testid="start-new">New calibration</a>
+              </>
+            ) : <span className="hint" data-testid="sessions-role">Import and New calibration are off: {roleBlock(perms, 'edit')}.</span>}
           </>
         }
       >
@@ -193,12 +199,12 @@ export function SessionsList() {
                       <button type="button" className="btn small" data-testid={`open-${r.id}`} onClick={() => navigate({ page: 'session', id: String(r.id), step: r.latest_result_id ? 5 : 0, view: true })}>
                         Open
                       </button>{' '}
-                      {r.state !== 'finalised' && (
+                      {r.state !== 'finalised' && perms.edit && (
                         <button type="button" className="btn small" data-testid={`continue-${r.id}`} onClick={() => navigate({ page: 'session', id: String(r.id), step: 1, view: false })}>
                           Continue
                         </button>
                       )}
-                      {r.state === 'finalised' && <NewRevisionButton id={r.id} />}
+                      {r.state === 'finalised' && perms.edit && <NewRevisionButton id={r.id} />}
                     </td>
                   </tr>
                 ))}

@@ -293,9 +293,14 @@ export function mergeDraft(server: WizardState, draft: WizardState | null, step?
  * moment (so an edit made while the request was in flight is not lost). */
 export type SessionAction =
   | Action
-  | { type: 'server'; server: WizardState; fallbackDraft: WizardState | null; readOnly: boolean; result: unknown | null };
+  | { type: 'server'; server: WizardState; fallbackDraft: WizardState | null; readOnly: boolean; result: unknown | null }
+  /** Drop this tablet's edits: the page shows what the service holds. */
+  | { type: 'discard'; server: WizardState; readOnly: boolean; result: unknown | null };
 
 export function sessionReducer(s: WizardState, a: SessionAction): WizardState {
+  if (a.type === 'discard') {
+    return { ...a.server, step: s.step, readOnly: a.readOnly, result: a.result ?? null, notice: { kind: 'info', text: 'Your edits on this tablet were discarded: the page shows what the service holds.' } };
+  }
   if (a.type !== 'server') return wizardReducer(s, a);
   const draft = s.sessionId === a.server.sessionId ? s : a.fallbackDraft;
   const merged = mergeDraft({ ...a.server, result: a.result }, draft, s.step);

@@ -254,7 +254,7 @@ export type Action =
   | { type: 'linkUploading'; index: number }
   /** A stored image of the link: it replaces the image `replaces` (an itemId), else is added. */
   | { type: 'linkResult'; index: number; image: ImageRef; found: PlateFound[]; flags: Flag[]; replaces?: string | null }
-  | { type: 'linkError'; index: number; error: string }
+  | { type: 'linkError'; index: number; error: string | null }
   /** Detections read from the service for an image already stored (not an input change). */
   | { type: 'linkDetections'; index: number; imageId: string; found: PlateFound[]; flags: Flag[] }
   /** One image of the link removed (by its itemId). */
