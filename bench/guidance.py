@@ -1,8 +1,11 @@
 """Benchmark (not a test): the next-best-view guidance on rendered scenes.
 
-``--timing``: seconds of :func:`chaincal.guidance.next_best` (what ``GET /api/sessions/{id}/
-next-best`` computes on a new result) on a computed Scene B session with 10 images (2 images per
-link, 4 captures), first call and median of ``--repeat`` more, with the load average.
+``--timing``: on a computed Scene B session with 10 images (2 images per link, 4 captures, and
+3 evaluation shots so that shot candidates are generated too): the wall time of ``GET
+/api/sessions/{id}/next-best`` through a real service (``python -m chaincal.service serve``; the
+bundle imported and run there; each request with another ``limit`` so that none is answered from
+the service's cache), and the seconds of :func:`chaincal.guidance.next_best` (the core) in this
+process, first call and median of ``--repeat`` more, with the load average.
 
     .venv/bin/python bench/guidance.py --timing [--scale 0.4] [--repeat 3]
 
@@ -26,12 +29,17 @@ smallest fraction of a plate's corners found.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import shutil
+import socket
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -100,9 +108,68 @@ def follow(scene: str, scale: float, max_steps: int, tmp: Path, mode: str) -> tu
     return (n if _reached(t, r) else -1), steps
 
 
+def _zip(folder: Path) -> bytes:
+    """The bundle folder zipped: session.json and the images it names."""
+    buf = io.BytesIO()
+    names = ["session.json", *load_bundle(folder).bundle.image_names()]
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as zf:
+        for n in names:
+            zf.write(folder / n, n)
+    return buf.getvalue()
+
+
+def service_timing(folder: Path, repeat: int, tmp: Path) -> None:
+    """Wall time of GET /next-best through a real service on the session of ``folder``."""
+    import httpx  # deferred: only the --timing run talks HTTP
+
+    with socket.socket() as so:
+        so.bind(("127.0.0.1", 0))
+        port = so.getsockname()[1]
+    data = tmp / "service-data"
+    data.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("CHAINCAL_DATABASE_URL", "CHAINCAL_DATA_DIR")}
+    env["CHAINCAL_POLL_SECONDS"] = "0.1"  # SQLite in the data directory; the in-process worker polls often
+    proc = subprocess.Popen([sys.executable, "-m", "chaincal.service", "serve", "--host", "127.0.0.1", "--port",
+                             str(port), "--data", str(data), "--log-level", "warning"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        base = f"http://127.0.0.1:{port}"
+        with httpx.Client(base_url=base, timeout=300) as c:
+            for _ in range(600):
+                try:
+                    if c.get("/api/health").status_code < 500:
+                        break
+                except httpx.TransportError:
+                    time.sleep(0.2)
+            r = c.post("/api/bundles", files={"file": ("bundle.zip", _zip(folder), "application/zip")})
+            r.raise_for_status()
+            sid = r.json()["session_id"]
+            job = c.post(f"/api/sessions/{sid}/run").json()["job_id"]
+            while (j := c.get(f"/api/jobs/{job}").json())["state"] not in ("succeeded", "failed"):
+                time.sleep(0.2)
+            assert j["state"] == "succeeded", j
+            walls = []
+            for k in range(repeat + 1):  # another limit each time: not from the service's cache
+                t0 = time.perf_counter()
+                r = c.get(f"/api/sessions/{sid}/next-best", params={"limit": 10 + k})
+                walls.append(time.perf_counter() - t0)
+                r.raise_for_status()
+            kinds = sorted({c["kind"] for c in r.json()["candidates"]})
+            t0 = time.perf_counter()
+            c.get(f"/api/sessions/{sid}/next-best", params={"limit": 10})
+            cached = time.perf_counter() - t0
+    finally:
+        proc.terminate()
+        proc.wait(30)
+    print(f"GET /api/sessions/{{id}}/next-best through the service: first {walls[0]:.2f} s, median of {repeat} more "
+          f"{statistics.median(walls[1:]):.2f} s, cached {cached:.3f} s ({r.json()['n_offered']} candidates: "
+          f"{', '.join(kinds)}; load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores)")
+
+
 def timing(scale: float, repeat: int, tmp: Path) -> None:
     folder = tmp / "B-10"
-    simulate_scene("B", 2, folder, scale=scale, captures=4, images_per_link=2)
+    simulate_scene("B", 2, folder, scale=scale, captures=4, images_per_link=2, shots=3)
+    service_timing(folder, repeat, tmp)
     bundle, res, t, r = _compute(folder)
     n_img = len(bundle.chain) + len(bundle.captures)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -114,7 +181,8 @@ def timing(scale: float, repeat: int, tmp: Path) -> None:
         next_best(bundle, res)
         times.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
-    print(f"Scene B, {n_img} images ({len(bundle.chain)} chain, {len(bundle.captures)} captures), scale {scale}: "
+    print(f"core: Scene B, {n_img} images ({len(bundle.chain)} chain, {len(bundle.captures)} captures, "
+          f"{len(bundle.evaluation.shots)} shots), scale {scale}: "
           f"{nb['n_offered']} candidates; next_best first call {first:.2f} s (cpu {first_cpu:.2f} s), median of "
           f"{repeat} {statistics.median(times):.2f} s (cpu {statistics.median(cpus):.2f} s; load average "
           f"{os.getloadavg()[0]:.2f}, {os.cpu_count()} cores)")

@@ -222,8 +222,8 @@ def _add_view(args) -> int:
     if isinstance(view, dict) and isinstance(view.get("candidates"), list) and view["candidates"]:
         view = view["candidates"][0]  # a whole next-best answer: its top suggestion
     if not isinstance(view, dict):
-        raise CliError("--add: give one candidate (kind chain_image with H_plate_camera, or capture "
-                       "with robot_pose) or a next-best answer", field="--add")
+        raise CliError("--add: give one candidate (kind chain_image or nest_stereo with H_plate_camera, "
+                       "capture or shot with robot_pose) or a next-best answer", field="--add")
     try:
         entry = add_view(folder, view, seed=args.seed)
     except ValueError as e:
@@ -372,8 +372,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--into", metavar="BUNDLE_DIR",
                    help="with --add: render one more view into this simulated bundle folder")
     p.add_argument("--add", metavar="VIEW.json",
-                   help="a next-best candidate (chain_image with H_plate_camera, or capture with "
-                        "robot_pose) or a whole next-best answer (its top one)")
+                   help="a next-best candidate (chain_image or nest_stereo with H_plate_camera, capture "
+                        "or shot with robot_pose) or a whole next-best answer (its top one)")
     p.add_argument("--scale", type=float, default=1.0, help="image scale (1 = full resolution)")
     p.add_argument("--captures", type=int, default=1)
     p.add_argument("--shots", type=int, default=0)

@@ -6,7 +6,13 @@ generated at the estimated plate, camera and robot poses:
 * ``chain_image``: another image of each chain link from the left or right of the first one
   (turned about the vertical through the link's centre), from above, or nearer;
 * ``capture``: another robot capture at a position and heading offset from the first capture
-  (sideways and along the view by +-200 / 400 mm, heading +-10 deg).
+  (sideways and along the view by +-200 / 400 mm, heading +-10 deg);
+* ``nest_stereo`` (nests from stereo images only): one more stereo image of the reference plate's
+  nests; it acts through the nests' sigma, which reweights the nest rows;
+* ``shot`` (with an evaluation block only): another evaluation shot at a range the shots so far
+  do not cover. Shots do not enter the adjustment: the predicted sigma is the current one, they
+  rank after every candidate that gains, and ``buys`` / ``evaluation`` say what they are for
+  (the accuracy evaluation and its consistency check at that range).
 
 A candidate whose plates the real camera would not see whole, at a usable angle and with squares
 large enough to decode (the simulator's rules, :func:`chaincal.simulate.visibility.plate_detectable`)
@@ -37,18 +43,31 @@ import numpy as np
 from . import budget_groups as bg
 from .adjust import AdjustSettings, adjusted_problem, one_blas_thread
 from .adjust.model import Capture, Corners, Problem
+from .adjust.observations import _stereo_sigma
 from .adjust.report import consider_covariance, consider_jacobian, random_covariance
 from .adjust.solve import jacobian, transfer
 from .bundle import Bundle
+from .checks import CheckSettings
+from .consistency import predicted as consistency_predicted
+from .evaluation import evaluation_shots
 from .geometry import Rz_deg, inv_H, make_H, pose_difference, transform_points
 from .simulate.render import ScenePlate
-from .simulate.visibility import plate_detectable
+from .simulate.visibility import _in_image, plate_detectable
+from .pipeline import _triangulation_covariance
+from .robot import align_heading
 
 DEFAULT_TARGET = {"translation_mm": 1.0, "rotation_deg": 0.05}
+KINDS = ("chain_image", "capture", "nest_stereo", "shot")
 CHAIN_ANGLE_RANGE = (18.0, 65.0)  # view angles the simulator takes chain images at
 CAPTURE_ANGLE_RANGE = (15.0, 60.0)  # and robot captures
 CHAIN_VIEWS = [("left", 25.0, 0.0, 1.0), ("left", 45.0, 0.0, 1.0), ("right", 25.0, 0.0, 1.0),
                ("right", 45.0, 0.0, 1.0), ("above", 0.0, 20.0, 1.0), ("nearer", 0.0, 0.0, 0.75)]
+NEST_VIEWS = [(turn, up, dist) for turn in (-35.0, -20.0, 20.0, 35.0) for up in (20.0, 35.0)
+              for dist in (450.0,)]  # nest stereo: (turn about the vertical [deg], raised [deg], distance [mm])
+NEST_ANGLE_RANGE = (15.0, 60.0)  # view angles the simulator takes nest stereo images at
+SHOT_RANGES_MM = [1500.0, 2000.0, 2500.0, 3000.0, 3500.0, 4000.0, 4500.0]  # evaluation shot ranges offered
+SHOT_RANGE_GAP_MM = 300.0  # a range this near an existing shot's is covered
+SHOT_DEPTH_MM = (1400.0, 4600.0)  # the simulator's shots: the reference point 1.5-4.5 m from the camera
 CAPTURE_OFFSETS = [(side, fwd, yaw) for side in (-400.0, -200.0, 0.0, 200.0, 400.0)
                    for fwd in (-200.0, 0.0, 200.0) for yaw in (-10.0, 0.0, 10.0)
                    if (side, fwd, yaw) != (0.0, 0.0, 0.0)]
@@ -61,6 +80,7 @@ class Prediction:
     translation_mm: list[float]
     rotation_deg: list[float]
     plate_scale: dict[str, float] = field(default_factory=dict)
+    cov: np.ndarray | None = field(default=None, repr=False)  # (6, 6) of H_ccs_rcs [deg, mm]
 
     @property
     def t(self) -> float:
@@ -100,8 +120,12 @@ class Session:
         self.bundle, self.result = bundle, result
         self.prob, self.x = a.problem, a.x
         J = jacobian(self.prob, self.x)
+        D = consider_jacobian(self.prob, self.x)
         self.N = J.T @ J
-        self.JtD = J.T @ consider_jacobian(self.prob, self.x)
+        self.JtD = J.T @ D
+        # the nest rows (whitened by their sigma) and their consider derivatives: a new nest
+        # stereo image changes the nests' sigma, which reweights these rows
+        self.nest_rows = {o.name: (o, J[sl], D[sl]) for kind, o, sl in self.prob.rows if kind == "nest"}
         self.cams = {k: v.model_obj() for k, v in bundle.cameras.items()}
         self.specs = dict(bundle.plates)
         co = result["calibration_object"]
@@ -140,11 +164,21 @@ class Session:
 
     # ---- prediction
     def predict(self, new_images: dict[int, np.ndarray] | None = None, blocks: list | None = None,
-                new_captures: list[Capture] | None = None) -> Prediction:
+                new_captures: list[Capture] | None = None,
+                nest_sigma: dict[str, float] | None = None) -> Prediction:
         """Predicted sigmas after adding ``blocks`` (corner blocks), with the new chain image
-        blocks ``new_images`` (index -> start ``H_acs_p0``) and ``new_captures``."""
+        blocks ``new_images`` (index -> start ``H_acs_p0``) and ``new_captures``; ``nest_sigma``
+        (nest name -> new sigma of its row [mm]) reweights the nest rows (a nest stereo image)."""
         base = self.prob
         new_images, blocks, new_captures = new_images or {}, blocks or [], new_captures or []
+        N0, JtD0 = self.N, self.JtD
+        if nest_sigma:
+            N0, JtD0 = N0.copy(), JtD0.copy()
+            for name, sig in nest_sigma.items():
+                nst, Jn, Dn = self.nest_rows[name]
+                w2 = (nst.sigma / sig) ** 2 - 1.0  # rows whitened by 1/sigma: J'^T J' = (s_old/s_new)^2 J^T J
+                N0 += w2 * (Jn.T @ Jn)
+                JtD0 += w2 * (Jn.T @ Dn)
         starts = dict(base.starts)
         starts.update({f"image:{j}": H for j, H in new_images.items()})
         starts.update({f"robot:{c.index}": c.H0 for c in new_captures})
@@ -155,9 +189,9 @@ class Session:
         x = transfer(base, self.x, rows)
         idx = np.concatenate([np.arange(rows.slices[k].start, rows.slices[k].stop) for k in base.slices])
         N = np.zeros((rows.n, rows.n))
-        N[np.ix_(idx, idx)] = self.N
-        JtD = np.zeros((rows.n, self.JtD.shape[1]))
-        JtD[idx] = self.JtD
+        N[np.ix_(idx, idx)] = N0
+        JtD = np.zeros((rows.n, JtD0.shape[1]))
+        JtD[idx] = JtD0
         mine = {id(o) for o in [*blocks, *new_captures]}
         sel = np.concatenate([np.arange(sl.start, sl.stop) for _, o, sl in rows.rows if id(o) in mine]
                              or [np.zeros(0, int)])
@@ -173,7 +207,7 @@ class Session:
         d = np.sqrt(np.maximum(np.diag(C), 0.0))
         scales = {k.split(":")[1]: math.sqrt(max(float(Ninv[sl, sl][0, 0]), 0.0))
                   for k, sl in rows.slices.items() if k.startswith("scale:")}
-        return Prediction(d[3:].tolist(), d[:3].tolist(), scales)
+        return Prediction(d[3:].tolist(), d[:3].tolist(), scales, C)
 
     # ---- candidates
     def chain_candidates(self) -> list[dict]:
@@ -258,6 +292,123 @@ class Session:
                         "look_at_tcs": self._tcs(self.centre(self.observed))})
         return out
 
+    def nest_stereo_candidates(self) -> list[dict]:
+        """One more nest stereo image of the reference plate (its nests from the stereo images):
+        from the left or right of its face and above, visible ones; none for certificate nests
+        or a result without the stereo rays."""
+        ns = self.bundle.nest_stereo
+        rep = (self.result["calibration_object"].get("nest_stereo") or {})
+        if ns is None or not rep or not all(r.get("rays") for r in rep.values()):
+            return []
+        cam_name = ns.camera
+        cam = self.cams[cam_name]
+        ref = self.ref
+        c = self.centre(ref)
+        front = self.H_p0_p[ref][:3, :3] @ np.array([0.0, 0.0, -1.0])  # the printed face looks along -z
+        surf = {n: np.array(r["surface_point_mm"], float) for n, r in rep.items()}
+        pts = np.array(list(surf.values()))
+        H_p_p0 = inv_H(self.H_p0_p[ref])
+        surf_p = {n: transform_points(H_p_p0, X)[0] for n, X in surf.items()}  # in the plate frame
+        out = []
+        for turn, raise_deg, dist in NEST_VIEWS:
+            eye = _moved_eye(c + dist * front, c, self.up, turn, raise_deg, 1.0)
+            H_p0_cam = _look(eye, c, np.cross(self.up, front) if abs(front @ self.up) < 0.95 else
+                             self.H_p0_p[ref][:3, 0])
+            if not (plate_detectable(cam, H_p0_cam, self._plate(ref), self.scene, NEST_ANGLE_RANGE)
+                    and _in_image(cam, transform_points(inv_H(H_p0_cam), pts))):
+                continue
+            new_sig, nest_rep = {}, {}
+            for n, r in rep.items():
+                stereo_now = _stereo_sigma(self.result["calibration_object"], n)
+                after = _stereo_after(r, eye, surf[n], ns.pick_sigma_px, float(np.sqrt(cam.K[0, 0] * cam.K[1, 1])))
+                nst = self.nest_rows[n][0] if n in self.nest_rows else None
+                if nst is None:
+                    continue
+                other2 = max(nst.sigma**2 - stereo_now**2, 0.0)  # the tracker's and the certificate's part
+                new_sig[n] = math.sqrt(other2 + after**2)
+                nest_rep[n] = {"stereo_now_mm": stereo_now, "stereo_predicted_mm": after,
+                               "row_now_mm": nst.sigma, "row_predicted_mm": new_sig[n]}
+            pred = self.predict(nest_sigma=new_sig)
+            side = "left" if turn < 0 else "right"
+            words = (f"Take another nest stereo image of {ref} from about {abs(turn):.0f}° {side} of its face and "
+                     f"{raise_deg:.0f}° above, {np.linalg.norm(eye - c) / 1000.0:.2f} m away, with every nest in view, "
+                     "and tap the nests' centres.")
+            out.append({"kind": "nest_stereo", "camera": cam_name, "plate": ref, "plates": [ref],
+                        "H_plate_camera": (H_p_p0 @ H_p0_cam).tolist(), "view": side, "instruction": words,
+                        "prediction": pred, "nest_sigma_mm": nest_rep,
+                        "nests_px": {n: cam.project(transform_points(inv_H(H_p0_cam) @ self.H_p0_p[ref], X))[0].tolist()
+                                     for n, X in surf_p.items()},
+                        "position_tcs": self._tcs(eye), "look_at_tcs": self._tcs(c)})
+        return out
+
+    def shot_candidates(self, current: Prediction) -> list[dict]:
+        """More evaluation shots of the reference point at ranges the shots so far do not cover.
+
+        Evaluation shots do not enter the adjustment: their ``predicted_sigma`` is the current
+        one. What a shot buys is the evaluation's reach: the accuracy evaluation and its
+        consistency check (``evaluation.consistency``) then test the delivered sigma at that
+        range. Offered only when the bundle has an evaluation block (the reference point)."""
+        ev = self.bundle.evaluation
+        if ev is None or not ev.shots:
+            return []
+        heading = None
+        if self.bundle.heading_alignment is not None:
+            heading = align_heading([(np.array(r.reflector_tcs), r.imu_yaw_deg)
+                                     for r in self.bundle.heading_alignment.readings], self.bundle.robot.reflector_rcs)
+        shots = evaluation_shots(self.bundle, heading)
+        p_ref = np.array(ev.reference_point_tcs, float)
+        cam_name = self.bundle.shot_camera(ev.shots[0])
+        cam = self.cams[cam_name]
+        X = self.X
+        depths = [float(transform_points(X @ inv_H(H), p_ref)[0][2]) for _, H in shots]
+        T1 = shots[0][1]
+        H_tcs_c1 = T1 @ inv_H(X)
+        c1, z_cam = H_tcs_c1[:3, 3], H_tcs_c1[:3, 2]
+        v = p_ref - c1
+        vh = np.array([v[0], v[1], 0.0])
+        vh /= np.linalg.norm(vh)
+        yaw = math.degrees(math.atan2(T1[1, 0], T1[0, 0]))
+        adj = self.result.get("adjusted") or {}
+        inputs = adj.get("uncertainty_inputs") or {}
+        tilt = float(((inputs.get("floor_tilt_sigma_deg") or {}).get("value")) or 0.0)
+        heading_sigma = float((adj.get("settings") or {}).get("heading_sigma_deg") or 0.01)
+        pick = CheckSettings().shot_pick_sigma_px
+        refl_rcs = np.array(self.bundle.robot.reflector_rcs, float)
+        covered = f"{min(depths) / 1000:.1f}-{max(depths) / 1000:.1f} m" if len(depths) > 1 else f"{depths[0] / 1000:.1f} m"
+        out = []
+        for r in SHOT_RANGES_MM:
+            gap = min(abs(r - d) for d in depths)
+            if gap < SHOT_RANGE_GAP_MM:
+                continue
+            step = (depths[0] - r) / float(z_cam @ vh)
+            T = T1.copy()
+            T[:3, 3] = T1[:3, 3] + step * vh
+            p_c = transform_points(X @ inv_H(T), p_ref)
+            depth = float(p_c[0, 2])
+            if not (SHOT_DEPTH_MM[0] < depth < SHOT_DEPTH_MM[1] and _in_image(cam, p_c, 0.05)):
+                continue
+            px = cam.project(p_c)[0]
+            _, P = consistency_predicted(X, current.cov, [(px, T)], [cam], p_ref, refl_rcs, tilt, heading_sigma, pick)
+            e_perp = math.sqrt(float(np.trace(P)))
+            refl = transform_points(T, refl_rcs)[0]
+            buys = (f"tests the delivered sigma at {depth / 1000:.1f} m, where the {len(depths)} shot(s) so far "
+                    f"({covered}) do not reach: the accuracy evaluation and its consistency check then cover that range "
+                    f"(expect e_perp about {e_perp:.1f} mm); it does not enter the adjustment, so the sigma of H_ccs_rcs "
+                    f"stays {current.t:.2f} mm / {current.r:.3f}°")
+            out.append({"kind": "shot", "camera": cam_name, "plate": None,
+                        "robot_pose": {"reflector_tcs": refl.tolist(), "yaw_deg": _wrap(yaw)},
+                        "instruction": (f"Drive the robot {abs(step):.0f} mm {'towards' if step > 0 else 'away from'} "
+                                        f"the reference point from the first shot (reflector at {refl[0]:.0f}, {refl[1]:.0f}, "
+                                        f"{refl[2]:.0f} mm in the tracker frame, heading {_wrap(yaw):.1f}°) and take an "
+                                        f"evaluation shot of it, {depth / 1000:.1f} m away."),
+                        "buys": buys[0].upper() + buys[1:] + ".",
+                        "evaluation": {"range_mm": depth, "ranges_covered_mm": sorted(depths),
+                                       "range_gap_mm": gap, "predicted_e_perp_mm": e_perp,
+                                       "n_shots_after": len(depths) + 1, "point_px": px.tolist()},
+                        "prediction": current, "position_tcs": (T @ inv_H(X))[:3, 3].tolist(),
+                        "look_at_tcs": p_ref.tolist()})
+        return out
+
     def _plate(self, name: str) -> ScenePlate:
         return next(p for p in self.scene if p.name == name)
 
@@ -294,6 +445,26 @@ def _solved(bundle: Bundle, result: dict, settings: AdjustSettings | None):
 
 def _wrap(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
+
+
+def _stereo_after(rep: dict, eye: np.ndarray, X: np.ndarray, pick_sigma_px: float, f_px: float) -> float:
+    """Predicted stereo sigma [mm] of a nest (the adjustment's :func:`_stereo_sigma`) after one
+    more ray from the camera centre ``eye`` (3,) [mm, P0] to its surface point ``X`` (3,).
+
+    The pick sigma through the rays' geometry (``sigma_mm``) is recomputed with the new ray; the
+    estimate from the rays' distances is scaled by its expected change: with ``n`` rays the
+    squared distances sum to ``2n - 3`` times a ray's variance, so ``mean(d^2) / (n - 1)`` goes
+    by ``(2n - 1)(n - 1) / ((n + 1)(2n - 3))`` with one more ray."""
+    rays = [(np.array(r["origin_mm"], float), np.array(r["direction"], float), float(r["f_px"])) for r in rep["rays"]]
+    d = (X - eye) / np.linalg.norm(X - eye)
+    cov = _triangulation_covariance(X, rays + [(eye, d, f_px)], pick_sigma_px)
+    geom = float(np.sqrt(np.mean(np.diag(cov)[:2])))
+    dist = np.asarray(rep.get("ray_distances_mm") or [], float)
+    n = len(dist)
+    from_rays = float(np.sqrt(np.mean(dist**2)) / math.sqrt(max(n - 1, 1))) if n else 0.0
+    if n >= 2:
+        from_rays *= math.sqrt((2 * n - 1) * (n - 1) / ((n + 1) * (2 * n - 3)))
+    return max(from_rays, geom)
 
 
 def _moved_eye(eye0, target, up, turn_deg, raise_deg, dist_f) -> np.ndarray:
@@ -357,26 +528,33 @@ def next_best(bundle: Bundle, result: dict, target: dict | None = None,
     dict
         ``target``, ``current`` (sigma, ``reached``), ``candidates[]`` (``kind``, ``rank``,
         ``predicted_sigma``, ``gain`` (fraction of the score removed), ``instruction``, for chain
-        images ``link``, ``camera``, ``plate``, ``H_plate_camera`` (4x4 mm), for captures
-        ``robot_pose`` (``reflector_tcs``, ``yaw_deg``)), ``n_offered``, ``lowest`` and
-        ``top_view``.
+        and nest stereo images ``camera``, ``plate``, ``H_plate_camera`` (4x4 mm; chain images
+        also ``link``; nest stereo ``nest_sigma_mm`` per nest), for captures and shots
+        ``robot_pose`` (``reflector_tcs``, ``yaw_deg``; shots also ``buys`` and
+        ``evaluation``)), ``n_offered``, ``lowest`` and ``top_view``.
     """
     target = dict(target or DEFAULT_TARGET)
     with one_blas_thread():
         ses = Session(bundle, result, settings)
         current = ses.predict()
-        cands = ses.chain_candidates() + ses.capture_candidates()
+        cands = (ses.chain_candidates() + ses.capture_candidates() + ses.nest_stereo_candidates()
+                 + ses.shot_candidates(current))
     base = current.score(target)
     for c in cands:
         p = c.pop("prediction")
         c["predicted_sigma"] = p.to_dict(target)
         c["gain"] = 1.0 - p.score(target) / base if base > 0 else 0.0
         c["score"] = p.score(target)
-    cands.sort(key=lambda c: c["score"])
+        if c["kind"] == "shot":  # the adjustment gains nothing from it (exactly)
+            c["gain"], c["score"] = 0.0, base
+    # by the predicted score; a shot after every candidate that gains (ties: shots last), the
+    # shots among themselves by how far their range is from the covered ones
+    cands.sort(key=lambda c: (c["score"], c["kind"] == "shot",
+                              -(c.get("evaluation") or {}).get("range_gap_mm", 0.0)))
     for i, c in enumerate(cands):
         c["rank"] = i + 1
     shown = cands[:limit]
-    for kind in ("chain_image", "capture"):  # the best of every kind is listed too
+    for kind in KINDS:  # the best of every kind is listed too
         best = next((c for c in cands if c["kind"] == kind), None)
         if best is not None and best not in shown:
             shown.append(best)

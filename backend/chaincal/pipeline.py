@@ -346,7 +346,11 @@ def nests_by_stereo(bundle: Bundle, dets: DetectionCache, settings: PipelineSett
         cov = _triangulation_covariance(X, rs, ns.pick_sigma_px)
         report[n] = {"surface_point_mm": X.tolist(), "ray_distances_mm": dist.tolist(),
                      "sigma_mm": float(np.sqrt(np.mean(np.diag(cov)[:2]))),
-                     "sigma_normal_mm": float(np.sqrt(cov[2, 2]))}
+                     "sigma_normal_mm": float(np.sqrt(cov[2, 2])),
+                     # the rays (camera centre [mm, P0], unit direction, focal length [px]): what
+                     # the next-best-view guidance adds one more to
+                     "rays": [{"origin_mm": o.tolist(), "direction": (d / np.linalg.norm(d)).tolist(), "f_px": f}
+                              for o, d, f in rs]}
     return nests, report
 
 

@@ -1004,7 +1004,7 @@ export interface paths {
             path?: never;
             cookie?: never;
         };
-        /** The next chain image or robot capture that cuts the uncertainty most, ranked, and whether the precision target is reached */
+        /** The next chain image, robot capture, nest stereo image or evaluation shot, ranked by how much it cuts the uncertainty, and whether the precision target is reached */
         get: operations["get_next_best_api_sessions__session_id__next_best_get"];
         put?: never;
         post?: never;
@@ -1695,8 +1695,15 @@ export interface components {
         };
         /** CandidateOut */
         CandidateOut: {
+            /**
+             * Buys
+             * @description shots: what the shot is for (the evaluation at a new range), in words
+             */
+            buys?: string | null;
             /** Camera */
             camera?: string | null;
+            /** @description shots: the range it tests */
+            evaluation?: components["schemas"]["ShotEvaluationOut"] | null;
             /**
              * Gain
              * @description fraction of the score (sum of squared sigma/target ratios) removed
@@ -1704,13 +1711,14 @@ export interface components {
             gain: number;
             /**
              * H Plate Camera
-             * @description chain images: the suggested camera pose in the frame of `plate` (4x4, mm)
+             * @description chain and nest stereo images: the suggested camera pose in the frame of `plate` (4x4, mm)
              */
             H_plate_camera?: number[][] | null;
             /** Instruction */
             instruction: string;
             /**
              * Kind
+             * @description chain_image: another image of a link; capture: another robot capture; nest_stereo: another stereo image of the reference plate's nests (only when they come from stereo images); shot: another evaluation shot (does not change the sigma, see buys)
              * @enum {string}
              */
             kind: "chain_image" | "capture" | "nest_stereo" | "shot";
@@ -1721,6 +1729,13 @@ export interface components {
             link?: string | null;
             /** Look At Tcs */
             look_at_tcs: number[];
+            /**
+             * Nest Sigma Mm
+             * @description nest stereo images: per nest
+             */
+            nest_sigma_mm?: {
+                [key: string]: components["schemas"]["NestSigmaOut"];
+            } | null;
             /**
              * Offset
              * @description captures: from the first capture
@@ -1743,6 +1758,7 @@ export interface components {
              * @description 1 = best of all offered candidates
              */
             rank: number;
+            /** @description captures and shots */
             robot_pose?: components["schemas"]["RobotPoseOut"] | null;
             /** Score */
             score: number;
@@ -2230,6 +2246,29 @@ export interface components {
             field: string;
             /** Message */
             message: string;
+        };
+        /** NestSigmaOut */
+        NestSigmaOut: {
+            /**
+             * Row Now Mm
+             * @description sigma of the nest's row now (tracker, certificate, stereo) [mm]
+             */
+            row_now_mm: number;
+            /**
+             * Row Predicted Mm
+             * @description predicted with the suggested image [mm]
+             */
+            row_predicted_mm: number;
+            /**
+             * Stereo Now Mm
+             * @description the nest's stereo sigma now (what enters its row) [mm]
+             */
+            stereo_now_mm: number;
+            /**
+             * Stereo Predicted Mm
+             * @description predicted with the suggested image [mm]
+             */
+            stereo_predicted_mm: number;
         };
         /** NestsIn */
         NestsIn: {
@@ -3190,6 +3229,36 @@ export interface components {
              * Format: date-time
              */
             updated_at: string;
+        };
+        /** ShotEvaluationOut */
+        ShotEvaluationOut: {
+            /** N Shots After */
+            n_shots_after: number;
+            /**
+             * Point Px
+             * @description where the reference point should appear in the image [px]
+             */
+            point_px: number[];
+            /**
+             * Predicted E Perp Mm
+             * @description e_perp the delivered covariance predicts for that shot (RMS, pick, heading and tilt included) [mm]
+             */
+            predicted_e_perp_mm: number;
+            /**
+             * Range Gap Mm
+             * @description distance of range_mm from the nearest covered range [mm]
+             */
+            range_gap_mm: number;
+            /**
+             * Range Mm
+             * @description distance of the reference point from the camera at the suggested pose [mm]
+             */
+            range_mm: number;
+            /**
+             * Ranges Covered Mm
+             * @description the same distance of the shots so far [mm]
+             */
+            ranges_covered_mm: number[];
         };
         /** ShotIn */
         ShotIn: {

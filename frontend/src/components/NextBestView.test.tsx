@@ -1,6 +1,6 @@
 import { cleanup, render, screen } from '@testing-library/react';
 import { afterEach, describe, expect, it } from 'vitest';
-import { TopView, gainText, type Candidate, type NextBest } from './NextBestView';
+import { TopView, effectText, gainText, type Candidate, type NextBest } from './NextBestView';
 
 afterEach(cleanup);
 
@@ -21,6 +21,11 @@ const nb = {
 describe('NextBestView', () => {
   it('says the predicted gain as σ now → after', () => {
     expect(gainText(nb.current, pick.predicted_sigma)).toBe('σ_t 1.93 → 0.72 mm, σ_r 0.070 → 0.031°');
+  });
+  it('says what an evaluation shot buys instead of a gain it does not have', () => {
+    const shot = { ...pick, kind: 'shot', predicted_sigma: nb.current, gain: 0, buys: 'Tests the delivered sigma at 4.5 m.' } as unknown as Candidate;
+    expect(effectText(nb, shot)).toBe('Tests the delivered sigma at 4.5 m.');
+    expect(effectText(nb, pick)).toBe('σ_t 1.93 → 0.72 mm, σ_r 0.070 → 0.031°');
   });
   it('draws the plates and the suggested position inside the top view, seen from above', () => {
     render(<TopView nb={nb} pick={pick} testid="tv" />);

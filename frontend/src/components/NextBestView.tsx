@@ -1,7 +1,9 @@
 /** Next-best-view guidance while capturing: the top suggestion of GET /api/sessions/{id}/next-best
  * with its predicted gain ("σ_t 2.1 → 1.3 mm"), a small top view of the set-up with the suggested
  * camera or robot position, and "Target reached: you can stop" once both sigmas are at or below
- * the target. It reloads whenever the session's newest result or its number of images changes
+ * the target (then the best evaluation shot, if the session has an evaluation). A nest stereo
+ * image is labelled as such; an evaluation shot says what it buys instead of a gain (it does not
+ * enter the adjustment). It reloads whenever the session's newest result or its number of images changes
  * (the wizard re-reads the session after each upload and run), without a page reload. */
 import { useEffect, useState } from 'react';
 import { ApiError, request } from '../api/client';
@@ -16,6 +18,18 @@ type Kind = Candidate['kind'];
 
 export function fetchNextBest(sessionId: string | number) {
   return request<NextBest>(`/api/sessions/${encodeURIComponent(String(sessionId))}/next-best`);
+}
+
+/** What a suggestion of each kind is called beside its instruction. */
+export const KIND_LABEL: Record<Kind, string> = {
+  chain_image: 'Best chain image:', capture: 'Best capture:', nest_stereo: 'Best nest stereo image:',
+  shot: 'Evaluation shot:',
+};
+
+/** The effect of a suggestion: the predicted gain, or for an evaluation shot (it does not enter
+ * the adjustment, the sigma stays) what it buys. */
+export function effectText(nb: NextBest, pick: Candidate): string {
+  return pick.kind === 'shot' && pick.buys ? pick.buys : gainText(nb.current, pick.predicted_sigma);
 }
 
 /** "σ_t 2.1 → 1.3 mm, σ_r 0.070 → 0.031°" */
@@ -82,7 +96,7 @@ function Suggestion(props: { nb: NextBest; pick: Candidate; label: string; testi
       <TopView nb={nb} pick={pick} testid={`${props.testid}-topview`} />
       <div style={{ flex: '1 1 14rem', minWidth: 0 }}>
         <p style={{ margin: '0 0 0.3rem' }}><strong>{props.label}</strong> {pick.instruction}</p>
-        <p style={{ margin: 0 }} data-testid={`${props.testid}-gain`}>{gainText(nb.current, pick.predicted_sigma)}</p>
+        <p style={{ margin: 0 }} data-testid={`${props.testid}-gain`}>{effectText(nb, pick)}</p>
       </div>
     </div>
   );
@@ -120,6 +134,7 @@ export function NextBestView(props: { prefer?: Kind }) {
   const pending = nb ? nb.pending.chain_images + nb.pending.captures : 0;
   const top = nb?.candidates[0];
   const mine = props.prefer && nb ? nb.candidates.find((c) => c.kind === props.prefer) : undefined;
+  const shot = nb?.candidates.find((c) => c.kind === 'shot');
   return (
     <Card title="Next best image" testid="next-best">
       {error && <Msg kind="warn" testid="next-best-error">{error}</Msg>}
@@ -138,7 +153,10 @@ export function NextBestView(props: { prefer?: Kind }) {
           )}
           {!nb.current.reached && top && <Suggestion nb={nb} pick={top} label="Next:" testid="next-best-top" />}
           {!nb.current.reached && mine && mine !== top && (
-            <Suggestion nb={nb} pick={mine} label={mine.kind === 'chain_image' ? 'Best chain image:' : 'Best capture:'} testid="next-best-step" />
+            <Suggestion nb={nb} pick={mine} label={KIND_LABEL[mine.kind]} testid="next-best-step" />
+          )}
+          {nb.current.reached && shot && (
+            <Suggestion nb={nb} pick={shot} label="To test it further:" testid="next-best-shot" />
           )}
           {!nb.current.reached && !top && <p className="muted" data-testid="next-best-empty">No further image the cameras could see was found.</p>}
         </>

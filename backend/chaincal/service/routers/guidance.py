@@ -2,9 +2,12 @@
 target of a session (``PUT``/``DELETE /api/sessions/{id}/target``) or of a robot
 (``PUT``/``DELETE /api/robots/{id}/target``). Every change is in the audit trail.
 
-The answer ranks the next observations (another chain image of a link, another robot capture)
-by the predicted sigma of H_ccs_rcs after adding each (docs/adjustment.md, "Next-best-view
-guidance"); it is computed from the session's newest result.
+The answer ranks the next observations (another chain image of a link, another robot capture,
+another nest stereo image of the reference plate when its nests come from stereo images, another
+evaluation shot at a range not yet covered) by the predicted sigma of H_ccs_rcs after adding each
+(docs/adjustment.md, "Next-best-view guidance"); it is computed from the session's newest result.
+Evaluation shots do not enter the adjustment: their predicted sigma is the current one, they rank
+after every candidate that gains, and ``buys`` says what they are for.
 """
 
 from __future__ import annotations
@@ -50,8 +53,28 @@ class RobotPoseOut(BaseModel):
     yaw_deg: float = Field(description="Heading in the tracker frame [deg]")
 
 
+class NestSigmaOut(BaseModel):
+    stereo_now_mm: float = Field(description="the nest's stereo sigma now (what enters its row) [mm]")
+    stereo_predicted_mm: float = Field(description="predicted with the suggested image [mm]")
+    row_now_mm: float = Field(description="sigma of the nest's row now (tracker, certificate, stereo) [mm]")
+    row_predicted_mm: float = Field(description="predicted with the suggested image [mm]")
+
+
+class ShotEvaluationOut(BaseModel):
+    range_mm: float = Field(description="distance of the reference point from the camera at the suggested pose [mm]")
+    ranges_covered_mm: list[float] = Field(description="the same distance of the shots so far [mm]")
+    range_gap_mm: float = Field(description="distance of range_mm from the nearest covered range [mm]")
+    predicted_e_perp_mm: float = Field(
+        description="e_perp the delivered covariance predicts for that shot (RMS, pick, heading and tilt included) [mm]")
+    n_shots_after: int
+    point_px: list[float] = Field(description="where the reference point should appear in the image [px]")
+
+
 class CandidateOut(BaseModel):
-    kind: Literal["chain_image", "capture", "nest_stereo", "shot"]
+    kind: Literal["chain_image", "capture", "nest_stereo", "shot"] = Field(
+        description="chain_image: another image of a link; capture: another robot capture; nest_stereo: another "
+                    "stereo image of the reference plate's nests (only when they come from stereo images); shot: "
+                    "another evaluation shot (does not change the sigma, see buys)")
     rank: int = Field(description="1 = best of all offered candidates")
     predicted_sigma: Sigma
     gain: float = Field(description="fraction of the score (sum of squared sigma/target ratios) removed")
@@ -63,9 +86,12 @@ class CandidateOut(BaseModel):
     plates: list[str] | None = None
     view: str | None = Field(None, description="chain images: left, right, above or nearer")
     H_plate_camera: list[list[float]] | None = Field(
-        None, description="chain images: the suggested camera pose in the frame of `plate` (4x4, mm)")
-    robot_pose: RobotPoseOut | None = None
+        None, description="chain and nest stereo images: the suggested camera pose in the frame of `plate` (4x4, mm)")
+    robot_pose: RobotPoseOut | None = Field(None, description="captures and shots")
     offset: dict[str, float] | None = Field(None, description="captures: from the first capture")
+    nest_sigma_mm: dict[str, NestSigmaOut] | None = Field(None, description="nest stereo images: per nest")
+    buys: str | None = Field(None, description="shots: what the shot is for (the evaluation at a new range), in words")
+    evaluation: ShotEvaluationOut | None = Field(None, description="shots: the range it tests")
     position_tcs: list[float] = Field(description="camera centre of the suggestion [mm, TCS]")
     look_at_tcs: list[float]
 
@@ -83,8 +109,8 @@ class NextBestOut(BaseModel):
 
 
 @router.get("/sessions/{session_id}/next-best", response_model=NextBestOut, responses=ERR,
-            summary="The next chain image or robot capture that cuts the uncertainty most, ranked, "
-                    "and whether the precision target is reached")
+            summary="The next chain image, robot capture, nest stereo image or evaluation shot, ranked "
+                    "by how much it cuts the uncertainty, and whether the precision target is reached")
 def get_next_best(session_id: int, limit: int = Query(10, ge=1, le=50),
                   dbm: Database = Depends(get_dbm)) -> dict:
     return svc.next_best(dbm, session_id, limit)
