@@ -10,15 +10,16 @@ process, first call and median of ``--repeat`` more, with the load average.
     .venv/bin/python bench/guidance.py --timing [--scale 0.4] [--repeat 3]
 
 ``--follow`` (default): from 1 image per link and 1 capture, render (``chaincal simulate --into
---add``'s :func:`chaincal.simulate.addview.add_view`) and compute again, until the target (1.0 mm
-/ 0.05 deg) is reached:
+--add``'s :func:`chaincal.simulate.addview.add_view`) and compute again, until every one of
+``--targets`` (default 1.0 mm / 0.05 deg, 4.0 mm / 0.12 deg, 3.0 mm / 0.1 deg) is reached or
+``--max-steps`` images are added:
 * guided: each time the top suggestion;
 * fixed protocol: another image per link from the other side (the guidance's 45 deg view to the
   right, else left, else 25 deg), then more captures 200 mm left, right, forward, back of the
   first and turned 10 deg.
-It prints the images added by each and the sigma after each step.
+It prints the sigma after each step and, per target, the images each needed.
 
-    .venv/bin/python bench/guidance.py [--scenes A B] [--scale 0.4] [--max-steps 8]
+    .venv/bin/python bench/guidance.py [--scenes A B] [--scale 0.4] [--max-steps 8] [--targets 1.0/0.05 3.0/0.1]
 
 ``--detect-all``: every candidate offered at the start is rendered (without adding it) and its
 plates detected as the pipeline detects them; prints per kind the number offered and the
@@ -63,8 +64,8 @@ def _compute(folder: Path):
     return lb.bundle, res, float(np.linalg.norm(sg["translation_mm"])), float(np.linalg.norm(sg["rotation_deg"]))
 
 
-def _reached(t, r) -> bool:
-    return t <= DEFAULT_TARGET["translation_mm"] and r <= DEFAULT_TARGET["rotation_deg"]
+def _reached(t, r, target=(DEFAULT_TARGET["translation_mm"], DEFAULT_TARGET["rotation_deg"])) -> bool:
+    return t <= target[0] and r <= target[1]
 
 
 def _fixed_pick(nb: dict, step: int, links: list[str]) -> dict | None:
@@ -85,14 +86,15 @@ def _fixed_pick(nb: dict, step: int, links: list[str]) -> dict | None:
     return None
 
 
-def follow(scene: str, scale: float, max_steps: int, tmp: Path, mode: str) -> tuple[int, list]:
+def follow(scene: str, scale: float, max_steps: int, tmp: Path, mode: str, targets: list) -> list:
+    """The steps ``(n, sigma_t, sigma_r, what)`` until every target is reached or ``max_steps``."""
     folder = tmp / f"{scene}-{mode}"
     shutil.copytree(tmp / f"{scene}-start", folder)
     bundle, res, t, r = _compute(folder)
     links = [f"{l['from']}-{l['to']}" for l in res["calibration_object"]["links"]]
     steps = [(0, t, r, "start")]
     n = 0
-    while not _reached(t, r) and n < max_steps:
+    while not all(any(_reached(s[1], s[2], g) for s in steps) for g in targets) and n < max_steps:
         nb = next_best(bundle, res, limit=1000)
         nb["all"] = nb["candidates"]
         pick = nb["candidates"][0] if mode == "guided" else _fixed_pick(nb, n, links)
@@ -105,7 +107,7 @@ def follow(scene: str, scale: float, max_steps: int, tmp: Path, mode: str) -> tu
         steps.append((n, t, r, f"{pick['kind']}: {pick['instruction']} (predicted "
                                f"{pick['predicted_sigma']['translation_mm']:.3f} mm, "
                                f"{pick['predicted_sigma']['rotation_deg']:.4f} deg)"))
-    return (n if _reached(t, r) else -1), steps
+    return steps
 
 
 def _zip(folder: Path) -> bytes:
@@ -195,9 +197,10 @@ def detect_all(scene: str, tmp: Path) -> None:
     worst: dict[str, tuple[float, str]] = {}
     counts: dict[str, int] = {}
     for k, c in enumerate(nb["candidates"]):
-        img, _, plates = render_suggested(folder, c, seed=k)
+        img, _, plates = render_suggested(folder, c, seed=k)  # raises if the simulator would not see it
         det = detect_plates(img, {p: bundle.plates[p] for p in plates})
-        frac = min((len(det[p].ids) if p in det else 0) / len(bundle.plates[p].corners_mm()) for p in plates)
+        frac = min([(len(det[p].ids) if p in det else 0) / len(bundle.plates[p].corners_mm()) for p in plates]
+                   or [1.0])  # a shot shows no plate: its reference point is in the image
         counts[c["kind"]] = counts.get(c["kind"], 0) + 1
         if frac < worst.get(c["kind"], (2.0, ""))[0]:
             worst[c["kind"]] = (frac, c["instruction"])
@@ -212,6 +215,8 @@ def main() -> None:
     ap.add_argument("--scenes", nargs="+", default=["A", "B"])
     ap.add_argument("--scale", type=float, default=0.4)
     ap.add_argument("--max-steps", type=int, default=8)
+    ap.add_argument("--targets", nargs="+", default=["1.0/0.05", "4.0/0.12", "3.0/0.1"],
+                    help="targets MM/DEG the follow run counts the images for (it runs until all are reached)")
     ap.add_argument("--timing", action="store_true")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--detect-all", action="store_true")
@@ -226,17 +231,19 @@ def main() -> None:
             if a.detect_all:
                 detect_all(scene, tmp)
                 continue
-            out = {}
+            targets = [tuple(float(v) for v in g.split("/")) for g in a.targets]
+            runs = {}
             for mode in ("guided", "fixed"):
-                n, steps = follow(scene, a.scale, a.max_steps, tmp, mode)
-                out[mode] = n
+                runs[mode] = steps = follow(scene, a.scale, a.max_steps, tmp, mode, targets)
                 print(f"Scene {scene} seed {SEEDS[scene]}, {mode}:")
                 for k, t, r, what in steps:
                     print(f"  {k}: {t:.3f} mm {r:.4f} deg  {what}")
-            fmt = lambda n: f"{n} images" if n >= 0 else f"not reached in {a.max_steps}"  # noqa: E731
-            print(f"Scene {scene}: target {DEFAULT_TARGET['translation_mm']} mm / {DEFAULT_TARGET['rotation_deg']} deg "
-                  f"reached with guided {fmt(out['guided'])}, fixed protocol {fmt(out['fixed'])}")
-            print(json.dumps({"scene": scene, "guided": out["guided"], "fixed": out["fixed"]}))
+            fmt = lambda n: f"{n} images" if n is not None else f"not reached in {a.max_steps}"  # noqa: E731
+            for g in targets:
+                first = {m: next((k for k, t, r, _ in st if _reached(t, r, g)), None) for m, st in runs.items()}
+                print(f"Scene {scene}: target {g[0]} mm / {g[1]} deg reached with guided {fmt(first['guided'])}, "
+                      f"fixed protocol {fmt(first['fixed'])}")
+                print(json.dumps({"scene": scene, "target": g, **first}))
 
 
 if __name__ == "__main__":

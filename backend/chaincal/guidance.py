@@ -29,6 +29,9 @@ Frames: P0 (reference plate) for the geometry, TCS (laser tracker, levelled: z u
 poses and the top view. ``H_plate_camera`` of a chain image is the camera pose in the frame of
 ``plate`` (maps camera coordinates into the plate frame), mm.
 
+``nest_stereo`` candidates: ``H_plate_camera`` in the frame of the reference plate. Shots:
+``robot_pose`` in the TCS like captures.
+
 Pure core: numpy and the adjustment; no web or database code.
 """
 
@@ -39,6 +42,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from . import budget_groups as bg
 from .adjust import AdjustSettings, adjusted_problem, one_blas_thread
@@ -51,10 +55,10 @@ from .checks import CheckSettings
 from .consistency import predicted as consistency_predicted
 from .evaluation import evaluation_shots
 from .geometry import Rz_deg, inv_H, make_H, pose_difference, transform_points
-from .simulate.render import ScenePlate
-from .simulate.visibility import _in_image, plate_detectable
 from .pipeline import _triangulation_covariance
 from .robot import align_heading
+from .simulate.render import ScenePlate
+from .simulate.visibility import _in_image, plate_detectable
 
 DEFAULT_TARGET = {"translation_mm": 1.0, "rotation_deg": 0.05}
 KINDS = ("chain_image", "capture", "nest_stereo", "shot")
@@ -473,7 +477,6 @@ def _moved_eye(eye0, target, up, turn_deg, raise_deg, dist_f) -> np.ndarray:
     ``eye0`` facing ``target``), raised by ``raise_deg`` and its distance
     scaled by ``dist_f``."""
     v = eye0 - target
-    from scipy.spatial.transform import Rotation
     v = Rotation.from_rotvec(up * math.radians(turn_deg)).apply(v)
     if raise_deg:
         axis = np.cross(v, up)
