@@ -16,7 +16,8 @@ compared with truth.json:
 ``--json OUT`` writes the rows (e.g. a run before a change of the defaults, ``--compare`` it).
 
     .venv/bin/python bench/honest_sigma.py [--seeds 3] [--scenes A B] [--captures 1 3] [--jobs 2]
-                                           [--clean-only] [--json rows.json] [--compare before.json]
+                                           [--clean-only | --effects-only] [--json rows.json]
+                                           [--compare before.json]
 """
 from __future__ import annotations
 
@@ -77,6 +78,7 @@ def one(job):
             "delivered": pose_difference(H, T), "sequential": pose_difference(np.array(res["sequential"]["H_ccs_rcs"]), T),
             "solution": res["solution"], "d2": d2, "d2_adjusted": d2_adj,
             "adjusted": pose_difference(np.array(adj["H_ccs_rcs"]), T) if adj.get("H_ccs_rcs") else None, "covered": (np.abs(e) <= 1.96 * sig).tolist(),
+            "z": (e / sig).tolist(),
             "sigma_t": float(np.linalg.norm(sig[3:])), "sigma_r": float(np.linalg.norm(sig[:3])),
             "consistency": checks.get("evaluation.consistency"),
             "warns": sorted(k for k, v in checks.items() if v != "pass")}
@@ -92,7 +94,12 @@ def summary(rows: list[dict], label: str) -> None:
     print(f"\n{label}: {len(rows)} bundles")
     print(f"  squared Mahalanobis distance: mean {np.mean(d2):.2f}, max {np.max(d2):.2f} (honest: about 6)")
     print("  per-axis 95 % coverage rx ry rz tx ty tz: " + " ".join(f"{v:.2f}" for v in cov)
-          + f" (all axes {cov.mean():.2f})")
+          + f" (all axes {cov.mean():.2f}; with {len(rows)} bundles an honest sigma covers all of them on an "
+          f"axis with probability {0.95 ** len(rows):.2f})")
+    if all("z" in r for r in rows):
+        z = np.array([r["z"] for r in rows])
+        print("  per-axis RMS of error / sigma rx ry rz tx ty tz: " + " ".join(f"{v:.2f}" for v in np.sqrt((z ** 2).mean(0)))
+              + " (honest: about 1)")
     print(f"  mean error delivered {dl[0]:.3f} mm {dl[1]:.4f} deg, plain sequential {sq[0]:.3f} mm "
           f"{sq[1]:.4f} deg (ratio {dl[0] / sq[0]:.2f} / {dl[1] / sq[1]:.2f})")
 
@@ -108,11 +115,12 @@ def main():
     ap.add_argument("--shots", type=int, default=6)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--clean-only", action="store_true", help="only the bundles without systematic errors")
+    ap.add_argument("--effects-only", action="store_true", help="only the bundles with the systematic errors")
     ap.add_argument("--json", help="write the rows to this file")
     ap.add_argument("--compare", help="rows of an earlier run (--json): clean-bundle errors against them")
     a = ap.parse_args()
     seeds = range(a.first_seed, a.first_seed + a.seeds)
-    kinds = [False] if a.clean_only else [True, False]
+    kinds = [False] if a.clean_only else [True] if a.effects_only else [True, False]
     with tempfile.TemporaryDirectory() as root:
         jobs = [(sc, s, k, root, a.scale, e, a.floor_tilt, a.shots)
                 for e in kinds for sc in a.scenes for k in a.captures for s in seeds]
