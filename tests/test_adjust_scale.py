@@ -1,4 +1,4 @@
-"""Print scale per plate in the joint adjustment (issue 15), on the planner's exact observations.
+"""Print scale per plate in the joint adjustment (docs/adjustment.md, "Plate print scale"), on the planner's exact observations.
 
 Rendered scenes are in tests/test_adjust_scale_rendered.py; bench/plate_scale.py has more seeds.
 """

@@ -1,4 +1,4 @@
-"""Bad input never crashes (issue 10): each numeric input of a bundle in the wrong unit (x1000,
+"""Bad input never crashes: each numeric input of a bundle in the wrong unit (x1000,
 /1000), NaN, with swapped axes, and each list empty, through ``chaincal run`` and through the API.
 
 Each case ends with a failing check naming the input, or an exit-2 / 4xx message naming it; never

@@ -1,4 +1,4 @@
-"""The three slips of issue 10, caught by name, on a rendered Scene A bundle with 3 captures:
+"""Three operator slips, each caught by the check that names it, on a rendered Scene A bundle with 3 captures:
 the robot reflector reading in metres, the evaluation reference point in metres (no NaN, no
 traceback), one capture's heading 5 deg off. Plus the check functions on exact inputs."""
 

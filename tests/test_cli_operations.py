@@ -84,6 +84,14 @@ def test_maintenance_commands_refuse_a_store_that_does_not_exist(home):
     assert rc == 2 and "there is one in ./data (the former default): add --data ./data" in one_error_line(err)
 
 
+
+def test_a_maintenance_refusal_is_a_command_error_not_bad_input_to_the_core():
+    """The service answers the core's bad-input errors 4xx; a refusal of a command is the CLI's."""
+    from chaincal.errors import ChaincalError, CommandError
+    from chaincal.service.locks import MaintenanceError
+    assert issubclass(MaintenanceError, CommandError) and not issubclass(MaintenanceError, ChaincalError)
+    assert str(MaintenanceError("needs a NAME", field="user add")) == "user add: needs a NAME"
+
 def test_one_default_data_directory_for_serve_and_maintenance(home):
     """``user add`` creates the store in the default data directory; ``token`` from another folder
     finds it; ``serve`` serves that same directory."""

@@ -1,4 +1,4 @@
-"""Exports and imports round-trip through their import or a reference reader (issue 5)."""
+"""Exports and imports round-trip through their import or a reference reader."""
 
 from __future__ import annotations
 
@@ -391,7 +391,7 @@ def test_exports_give_the_sigma_in_their_own_axes_with_k2_and_terms(result):
 
 
 # --------------------------------------------------------------------------------------------
-# issue 13.1: user text (session names) cannot inject into the downloads
+# user text (session names) cannot inject into the downloads (docs/results.md)
 # --------------------------------------------------------------------------------------------
 EVIL_SHELL = "evil\ntouch pwned #"
 EVIL_XML = 'x --><joint name="INJECTED" type="floating"/><!-- '

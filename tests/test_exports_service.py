@@ -1,4 +1,4 @@
-"""Downloads through a real ``chaincal serve`` (issue 12, issue 13.1): a session whose name carries
+"""Downloads through a real ``chaincal serve`` (user text cannot inject into a download): a session whose name carries
 shell, XML-comment and spreadsheet-formula injections, and a 12-coefficient robot camera.
 
 Each download is read by its consumer: the ROS 2 script is run by bash with a fake ``ros2`` on

@@ -1,4 +1,4 @@
-"""Finalising needs the checks (issue 10): a result with failing checks is finalised only with an
+"""Finalising needs the checks: a result with failing checks is finalised only with an
 ``override_reason``, which the sign-off record, the audit trail, the result download and the
 report carry. Against a real uvicorn server and SQLite file."""
 

@@ -22,7 +22,7 @@ from chaincal.bundle import load_bundle
 from chaincal.guidance import DEFAULT_TARGET, Session, next_best
 from chaincal.pipeline import run_pipeline
 from chaincal.simulate import simulate_scene
-from chaincal.adjust.observations import _stereo_sigma
+from chaincal.adjust.observations import stereo_sigma
 from chaincal.simulate.addview import add_view
 from chaincal.targets import detect_plates
 
@@ -158,7 +158,7 @@ def test_prediction_matches_the_rerun(session, tmp_path):
             assert all(len(v["rays"]) == len(res["calibration_object"]["nest_stereo"][n]["rays"]) + 1
                        for n, v in stereo.items())
             for n, v in c["nest_sigma_mm"].items():
-                after = _stereo_sigma(res2["calibration_object"], n)
+                after = stereo_sigma(res2["calibration_object"], n)
                 print(f"\nnest {n}: stereo sigma now {v['stereo_now_mm']:.4f} mm, predicted {v['stereo_predicted_mm']:.4f}, "
                       f"after the re-run {after:.4f}")
         elif c["kind"] == "shot":

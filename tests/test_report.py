@@ -1,4 +1,4 @@
-"""PDF reports render (pdftoppm) and contain their tables (pdftotext) (issues 5 and 12).
+"""PDF reports render (pdftoppm) and contain their tables (pdftotext).
 
 The calibration report gives on page 1 the solution, its sigma per axis and the checks with
 their status; lengths in mm throughout; per-image pages with detected corners and residuals

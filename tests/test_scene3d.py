@@ -1,5 +1,5 @@
 """The viser 3D scene of a computed session: a websocket client receives frames, frustums and rays;
-the HTML export contains them (issue 5)."""
+the HTML export contains them."""
 
 from __future__ import annotations
 

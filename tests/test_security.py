@@ -1,4 +1,4 @@
-"""One test per security rule of the service (issue 7), against real ``uvicorn`` servers.
+"""One test per security rule of the service (docs/security.md), against real ``uvicorn`` servers.
 
 A server with accounts (admin, operator, reviewer) and tokens, and a server in open single-user
 mode (no accounts, loopback): roles, revoked tokens, CSRF, cross-site requests, sign-off

@@ -1,6 +1,6 @@
-"""Issue 13 (hardening, second pass): each attack of the adversarial probe replayed against a real
+"""Hardening (second pass, docs/security.md): each attack of the adversarial probe replayed against a real
 ``chaincal serve`` (accounts on, loopback), and the refusal asserted; for the decompression and
-zip bombs also the server's peak memory (VmHWM from /proc) — under 1 GB. Issue 16.5: forwarded
+zip bombs also the server's peak memory (VmHWM from /proc) — under 1 GB. Forwarded
 headers believed only from ``CHAINCAL_TRUSTED_PROXIES``.
 
 Item 1 (injection into exports) is tested in tests/test_exports.py; item 5 and the read-only

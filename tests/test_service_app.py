@@ -83,7 +83,7 @@ def test_demo_fills_an_empty_store_with_computed_sessions(tmp_path):
                 doc = c.get(f"/api/sessions/{s['id']}/result").json()
                 assert doc["format"] == "chaincal-result/1"
                 assert len(doc["evaluation"]["shots"]) == 10  # evaluation shots were simulated too
-            studies = c.get("/api/studies").json()  # issue 5: one study of the demo sessions
+            studies = c.get("/api/studies").json()  # the demo's study: one study of the demo sessions
             assert [s["name"] for s in studies] == ["Scene A vs Scene B"]
             doc = c.get(f"/api/studies/{studies[0]['id']}").json()
             assert [r["group"] for r in doc["accuracy_table"]] == ["Scene A", "Scene B"]

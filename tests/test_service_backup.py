@@ -1,5 +1,5 @@
-"""Backups of a busy site finish in bounded time (issue 13.5), and a read-only data directory can
-still be checked and backed up, with no traceback (issue 13.8); against a real ``chaincal serve``."""
+"""Backups of a busy site finish in bounded time (the copy does not wait for the writers), and a read-only data directory can
+still be checked and backed up, with no traceback; against a real ``chaincal serve``."""
 
 from __future__ import annotations
 

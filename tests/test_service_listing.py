@@ -16,7 +16,7 @@ import pytest
 from sqlalchemy import event
 from test_service_support import simulated, store_settings, zip_folder
 
-from chaincal.service import jobs, store, views
+from chaincal.service import jobs, presenters, store
 from chaincal.service import schemas as s
 from chaincal.service.db import Database, migrate
 
@@ -43,7 +43,7 @@ def reference_list(db, *, robot_id=None, robot=None, state=None, created_after=N
         q = q.where(m.CalibrationSession.created_at <= created_before)
     out, skipped = [], 0
     for sid in db.scalars(q).all():
-        summary = views.session_summary(db, load_session(db, sid))
+        summary = presenters.session_summary(db, load_session(db, sid))
         if state is not None and summary.state != state:
             continue
         if skipped < offset:
@@ -119,7 +119,7 @@ def fleet(tmp_path_factory):
 
 def listed(dbm, **kw) -> list[dict]:
     with dbm.read() as db:
-        return [r.model_dump() for r in views.list_sessions(db, **kw)]
+        return [r.model_dump() for r in presenters.list_sessions(db, **kw)]
 
 
 def reference(dbm, **kw) -> list[dict]:
@@ -252,13 +252,13 @@ def grow(fleet, n: int) -> None:
 
 def test_statements_per_page_do_not_grow_with_the_sessions(fleet):
     with fleet.dbm.read() as db:
-        n0 = views.count(db, views.m.CalibrationSession)
+        n0 = presenters.count(db, presenters.m.CalibrationSession)
     before = statement_counts(fleet)
     # one SELECT per page (and SQLite's BEGIN)
     assert set(before.values()) == {2 if fleet.dbm.is_sqlite else 1}, before
     grow(fleet, 40)
     with fleet.dbm.read() as db:
-        assert views.count(db, views.m.CalibrationSession) == n0 + 40
+        assert presenters.count(db, presenters.m.CalibrationSession) == n0 + 40
     assert statement_counts(fleet) == before
     for kw in ({}, {"state": "computed"}, {"state": "finalised"}, {"limit": 5, "offset": 30}):
         assert listed(fleet.dbm, **kw) == reference(fleet.dbm, **kw), kw
@@ -297,7 +297,7 @@ def test_export_all_reads_sessions_in_chunks(fleet, tmp_path):
     from chaincal.service.maintenance import export_all
 
     with fleet.dbm.read() as db:
-        n = views.count(db, views.m.CalibrationSession)
+        n = presenters.count(db, presenters.m.CalibrationSession)
     assert n >= 10  # a load of each would be a dozen statements per session
     with statements(fleet.dbm) as seen:
         export_all(fleet.dbm, tmp_path / "all", chunk=1000)
@@ -307,4 +307,4 @@ def test_export_all_reads_sessions_in_chunks(fleet, tmp_path):
     index = json.loads((tmp_path / "all" / "index.json").read_text())
     assert len(index["sessions"]) == n
     with fleet.dbm.read() as db:
-        assert sum(e["results"] for e in index["sessions"]) == views.count(db, views.m.Result)
+        assert sum(e["results"] for e in index["sessions"]) == presenters.count(db, presenters.m.Result)

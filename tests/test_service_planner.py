@@ -1,4 +1,4 @@
-"""``POST /api/plan`` (issue 6) against a real uvicorn process: Scene B's longer chain is
+"""``POST /api/plan`` (the chain-design planner) against a real uvicorn process: Scene B's longer chain is
 predicted worse than Scene A's through the API (as by :func:`chaincal.planner.plan` itself), and
 bad designs are refused with 422 naming the field."""
 

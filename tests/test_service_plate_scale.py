@@ -1,4 +1,4 @@
-"""Print scales through the service (issue 15): an imported bundle's measured ``plate_scale`` and
+"""Print scales through the service: an imported bundle's measured ``plate_scale`` and
 ``settings.plate_scale`` reach the run; the result carries ``adjusted.plate_scale`` and the
 ``plates.print_scale`` check. Against a real uvicorn server and SQLite file."""
 

@@ -1,4 +1,4 @@
-"""Downloads, imports and studies through the service (issue 5). A real server process.
+"""Downloads, imports and studies through the service. A real server process.
 
 Every download round-trips through a reference reader (OpenCV FileStorage, a YAML parser, an
 XML parser, chaincal's own importers) and equals the result; the PDF report opens and holds the

@@ -1,4 +1,4 @@
-"""The best estimate is the result (issue 10): rendered Scenes A and B, several seeds, small scale.
+"""The best estimate is the result (the adjusted solution where it is better): rendered Scenes A and B, several seeds, small scale.
 
 - Several captures with two images per link: the top-level H_ccs_rcs is the adjusted solution
   and its mean error against truth.json is at most 0.8 x that of the sequential solution.

@@ -1,4 +1,4 @@
-"""Studies on simulated Scene A and Scene B groups (issue 5, the paper's Section 3).
+"""Studies on simulated Scene A and Scene B groups (the paper's Section 3).
 
 Both groups calibrate one robot: ``simulate_scene(..., robot_seed=...)`` keeps the camera mount and
 the reflector lever arm across seeds, so every calibration has the same true ``H_ccs_rcs`` and can

@@ -79,7 +79,7 @@ def test_two_plates_in_one_image_identified_by_ids():
 
 
 def test_small_3x3_boards_as_a_chain_link():
-    """Two 3x3 ChArUco boards (4 corners each) in one image give the link transform (issue 10)."""
+    """Two 3x3 ChArUco boards (4 corners each) in one image give the link transform."""
     from chaincal.checks import pose_checks
     from chaincal.geometry import inv_H, pose_difference
     from chaincal.targets import PoseLimits

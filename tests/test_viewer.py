@@ -1,4 +1,4 @@
-"""The 3D view through the service (issue 5): the session's viser page and websocket, proxied
+"""The 3D view through the service: the session's viser page and websocket, proxied
 on the service's own origin. A real server process; clients connect as a browser would."""
 
 from __future__ import annotations

@@ -108,7 +108,7 @@ def render_board(spec: PlateSpec, px_per_mm: float, margin_mm: float = 0.0,
 
 def board_png(spec: PlateSpec, dpi: float, margin_mm: float = 10.0) -> bytes:
     """PNG of the board at ``dpi`` with a ``pHYs`` chunk of ``round(dpi / 0.0254)`` pixels per metre."""
-    from PIL import Image
+    from PIL import Image  # deferred: Pillow only for the PNG board
 
     img = render_board(spec, dpi / MM_PER_INCH, margin_mm)
     buf = io.BytesIO()
@@ -128,10 +128,10 @@ def board_pdf(spec: PlateSpec, margin_mm: float = 10.0, name: str | None = None)
     The page is :func:`pdf_page_mm` (board + ``margin_mm`` on every side, at least
     ``PDF_MIN_CONTENT_MM`` wide, plus ``CAPTION_MM`` below). Print at 100 % ("actual size").
     """
-    import matplotlib
+    import matplotlib  # deferred: matplotlib (~0.4 s) loads on the first figure
 
     matplotlib.use("Agg")
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # deferred: matplotlib (~0.4 s) loads on the first figure
 
     w, h = spec.size_mm
     pw, ph = pdf_page_mm(spec, margin_mm)

@@ -21,6 +21,7 @@ from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_valid
                       model_validator)
 
 from .errors import BundleError, ImageError, UnreadableImage
+from .geometry import CameraModel, is_rigid
 from .nesting import MAX_DEPTH, json_depth
 from .targets import PlateSpec
 
@@ -75,7 +76,6 @@ class CameraSpec(_Model):
         return v
 
     def model_obj(self):
-        from .geometry import CameraModel
         return CameraModel(np.array(self.K), np.array(self.dist), self.width, self.height)
 
 
@@ -124,7 +124,6 @@ class PoseReading(_Model):
                 raise ValueError("H_tcs_rcs already holds roll and pitch; give imu_roll_deg/imu_pitch_deg "
                                  "with reflector_tcs and a heading instead")
             H = np.array(self.H_tcs_rcs, dtype=float)
-            from .geometry import is_rigid
             if H.shape != (4, 4) or not is_rigid(H, 1e-6):
                 raise ValueError("H_tcs_rcs must be a 4x4 rigid transform (orthonormal rotation, last row 0 0 0 1)")
             return self

@@ -14,9 +14,11 @@ import argparse
 import importlib
 import json
 import sys
+import threading
 from pathlib import Path
 
-from .errors import ChaincalError
+from . import __version__
+from .errors import ChaincalError, CommandError
 
 #: Commands registered by another module: name -> (module, registering function, help line).
 #: The module is imported only when the command is run; ``tests/test_cli_startup.py`` checks that
@@ -56,7 +58,7 @@ def _write_json(doc: dict, out: str | None) -> None:
 
 
 def _read_result(path: str) -> dict:
-    import numpy as np
+    import numpy as np  # deferred: chaincal --help loads no numpy
 
     p = Path(path)
     if not p.is_file():
@@ -82,7 +84,6 @@ def _preload(modules) -> None:
     """Import ``modules`` in a background thread (OpenCV releases the GIL while it decodes and
     detects, so the imports use the core it leaves idle). An import error is left for the code
     that needs the module to raise."""
-    import threading
 
     def run():
         for name in modules:
@@ -95,10 +96,10 @@ def _preload(modules) -> None:
 
 
 def cmd_run(args) -> int:
-    import numpy as np
+    import numpy as np  # deferred: chaincal --help loads no numpy
 
-    from .bundle import load_bundle
-    from .pipeline import run_pipeline
+    from .bundle import load_bundle  # deferred: chaincal --help loads no OpenCV/pydantic (bundle)
+    from .pipeline import run_pipeline  # deferred: chaincal --help loads no pipeline
 
     lb = load_bundle(args.bundle)
     _preload(AFTER_DETECTION)
@@ -107,8 +108,8 @@ def cmd_run(args) -> int:
         if not args.quiet:
             print(f"[{f * 100:5.1f} %] {msg}", file=sys.stderr)
 
-    from .checks import failing
-    from .pipeline import PipelineSettings
+    from .checks import failing  # deferred: chaincal --help loads no checks
+    from .pipeline import PipelineSettings  # deferred: chaincal --help loads no pipeline
     try:
         result = run_pipeline(lb.bundle, lb.images, progress=progress, session_bytes=lb.session_bytes,
                               settings=PipelineSettings(adjust=not args.no_adjust))
@@ -137,9 +138,9 @@ def cmd_run(args) -> int:
 
 
 def cmd_precision(args) -> int:
-    import numpy as np
+    import numpy as np  # deferred: chaincal --help loads no numpy
 
-    from .pipeline import precision
+    from .pipeline import precision  # deferred: chaincal --help loads no pipeline
 
     docs = [_read_result(p) for p in args.results]
     if len(docs) < 2:
@@ -158,10 +159,10 @@ def cmd_precision(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    import numpy as np
+    import numpy as np  # deferred: chaincal --help loads no numpy
 
-    from .bundle import load_bundle
-    from .pipeline import accuracy
+    from .bundle import load_bundle  # deferred: chaincal --help loads no OpenCV/pydantic (bundle)
+    from .pipeline import accuracy  # deferred: chaincal --help loads no pipeline
 
     lb = load_bundle(args.shots)
     docs = [_read_result(p) for p in args.results]
@@ -188,7 +189,7 @@ def cmd_evaluate(args) -> int:
 
 def _print_scale_arg(text: str | None, scene: str, seed: int, spread: float) -> dict[str, float]:
     """``P0=0.9963,P2=1.002`` -> {"P0": 0.9963, "P2": 1.002}, checked against the scene."""
-    from .simulate import print_scales
+    from .simulate import print_scales  # deferred: chaincal --help loads no simulator
 
     out: dict[str, float] = {}
     for item in filter(None, (text or "").split(",")):
@@ -209,7 +210,7 @@ def _print_scale_arg(text: str | None, scene: str, seed: int, spread: float) -> 
 
 def _add_view(args) -> int:
     """``chaincal simulate --into BUNDLE_DIR --add VIEW.json``: render one suggested view."""
-    from .simulate.addview import add_view
+    from .simulate.addview import add_view  # deferred: chaincal --help loads no simulator
 
     folder = Path(args.into)
     if not (folder / "session.json").is_file() or not (folder / "truth.json").is_file():
@@ -233,7 +234,7 @@ def _add_view(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from .simulate import simulate_scene
+    from .simulate import simulate_scene  # deferred: chaincal --help loads no simulator
 
     if args.into or args.add:
         if not (args.into and args.add):
@@ -275,9 +276,9 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .exports import all_exports
+    from .exports import all_exports  # deferred: chaincal --help loads no exports
 
-    from .bundle import load_bundle
+    from .bundle import load_bundle  # deferred: chaincal --help loads no OpenCV/pydantic (bundle)
 
     doc = _read_result(args.result)
     lb = load_bundle(args.bundle) if args.bundle else None
@@ -291,7 +292,7 @@ def cmd_export(args) -> int:
         (out / e.filename).write_bytes(e.to_bytes())
         print(out / e.filename)
     if lb is not None and not args.no_scene:
-        from .exports import scene_page
+        from .exports import scene_page  # deferred: chaincal --help loads no exports
 
         e = scene_page(lb.bundle, doc, lb.images)
         (out / e.filename).write_bytes(e.to_bytes())
@@ -305,9 +306,9 @@ def cmd_export(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .report import calibration_report
+    from .report import calibration_report  # deferred: chaincal --help loads no report (matplotlib)
 
-    from .bundle import load_bundle
+    from .bundle import load_bundle  # deferred: chaincal --help loads no OpenCV/pydantic (bundle)
 
     doc = _read_result(args.result)
     lb = load_bundle(args.bundle) if args.bundle else None
@@ -334,7 +335,6 @@ class CommandParser(argparse.ArgumentParser):
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The ``chaincal`` parser; the module of ``command`` (see :data:`EXTERNAL_COMMANDS`) is
     imported to register its arguments, the other external commands get their help line only."""
-    from . import __version__
 
     ap = argparse.ArgumentParser(prog="chaincal", description=__doc__.splitlines()[0])
     ap.add_argument("--version", action="version", version=f"chaincal {__version__}")
@@ -442,13 +442,13 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         ap = build_parser(_command_word(argv))
-    except ChaincalError as e:
+    except (ChaincalError, CommandError) as e:
         print(f"chaincal: error: {e}", file=sys.stderr)
         return 2
     args = ap.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except ChaincalError as e:
+    except (ChaincalError, CommandError) as e:
         print(f"chaincal: error: {e}", file=sys.stderr)
         return 2
     except OSError as e:

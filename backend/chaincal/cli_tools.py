@@ -18,9 +18,9 @@ from .errors import ChaincalError
 def _plate_spec(text: str | None, args) -> "PlateSpec":  # noqa: F821 - imported on use
     """The plate of ``--plate``: JSON text, a JSON file, or ``SESSION.json:NAME`` (a plate of a
     bundle's session.json); else the ``--squares`` ... options."""
-    from pydantic import ValidationError
+    from pydantic import ValidationError  # deferred: chaincal board/init --help load no pydantic
 
-    from .targets import PlateSpec
+    from .targets import PlateSpec  # deferred: chaincal board/init --help load no OpenCV (targets)
 
     doc = None
     if text:
@@ -78,7 +78,7 @@ def _add_plate_options(p) -> None:
 
 
 def cmd_board(args) -> int:
-    from . import boards
+    from . import boards  # deferred: chaincal calibrate-camera/init load no board drawing
 
     spec = _plate_spec(args.plate, args)
     out = Path(args.out)
@@ -103,9 +103,9 @@ def cmd_board(args) -> int:
 
 
 def cmd_calibrate_camera(args) -> int:
-    import cv2
+    import cv2  # deferred: the subcommands' --help load no OpenCV
 
-    from .calibrate import calibrate_camera
+    from .calibrate import calibrate_camera  # deferred: the subcommands' --help load no OpenCV (calibrate)
 
     spec = _plate_spec(args.plate, args)
     images = []
@@ -146,7 +146,7 @@ def session_template(scene: str = "A") -> dict:
     """A ``chaincal-bundle/1`` session.json to fill in: the paper's plates of ``scene``, nominal
     cameras, one chain image per link, certificate nests with tracker readings of matching
     distances, one robot capture. Every value marked ``REPLACE`` is an example."""
-    from .simulate import aux_camera, plate_specs, robot_camera
+    from .simulate import aux_camera, plate_specs, robot_camera  # deferred: chaincal init's --help loads no simulator
 
     plates = {k: v.model_dump(mode="json") for k, v in plate_specs(scene).items()}
     names = list(plates)

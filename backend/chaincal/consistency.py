@@ -135,7 +135,7 @@ def chi2_tests(d: np.ndarray, P: np.ndarray, A: np.ndarray):
 
 
 def chi2_quantile(q: float, dof: int) -> float:
-    from scipy.stats import chi2
+    from scipy.stats import chi2  # deferred: scipy.stats (~0.3 s) only for a chi-square quantile
     return float(chi2.ppf(q, dof))
 
 

@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import inv_H
+
 
 def pose_convention(H: np.ndarray) -> dict:
     """Translation and rotation of one transform (4, 4) in several conventions."""
     H = np.asarray(H, float)
-    from scipy.spatial.transform import Rotation  # imported on use: chaincal run starts faster
+    from scipy.spatial.transform import Rotation  # deferred: scipy.spatial loads on first use (chaincal run starts faster)
 
     r = Rotation.from_matrix(H[:3, :3])
     q = r.as_quat()  # x, y, z, w
@@ -35,6 +37,5 @@ def pose_convention(H: np.ndarray) -> dict:
 
 def pose_conventions(H_ccs_rcs: np.ndarray) -> dict:
     """Both directions of the calibration: H_ccs_rcs and its inverse H_rcs_ccs."""
-    from .geometry import inv_H
 
     return {"H_ccs_rcs": pose_convention(H_ccs_rcs), "H_rcs_ccs": pose_convention(inv_H(H_ccs_rcs))}

@@ -8,8 +8,8 @@ service maps these errors onto 4xx responses.
 from __future__ import annotations
 
 
-class ChaincalError(Exception):
-    """Base class of all errors raised on bad input by the core.
+class DescribedError(Exception):
+    """An error told as one line: a message with the fix, and the file and field it is about.
 
     Parameters
     ----------
@@ -39,6 +39,16 @@ class ChaincalError(Exception):
 
     def to_dict(self) -> dict:
         return {"message": self.message, "field": self.field, "file": self.file}
+
+
+class ChaincalError(DescribedError):
+    """Base class of all errors raised on bad input by the core (the service answers them 4xx)."""
+
+
+class CommandError(DescribedError):
+    """A command of the ``chaincal`` command line that cannot proceed (no store, a held lock, a
+    full disk, a refused option). Not bad input to the core: the service never answers it; the
+    command line prints it as one line and exits 2."""
 
 
 class BundleError(ChaincalError):

@@ -35,6 +35,7 @@ from scipy.spatial.transform import Rotation
 from .errors import ChaincalError
 from .geometry import inv_H, is_rigid
 from .halcon_pose import H_to_pose, HalconPoseError, pose_type_name
+from .scene3d import scene_html
 
 __all__ = [
     "Export",
@@ -94,7 +95,7 @@ def cap_bytes(text: str, limit: int) -> str:
     return text.encode("utf-8")[:limit].decode("utf-8", "ignore")
 
 
-def _slug(name: str | None, default: str = "calibration") -> str:
+def file_slug(name: str | None, default: str = "calibration") -> str:
     s = "".join(c if c.isalnum() or c in "-_." else "_" for c in (name or default)).strip("_.")
     return cap_bytes(s, MAX_STEM_BYTES).strip("_.") or default
 
@@ -311,7 +312,7 @@ def transforms_opencv_yaml(result: Mapping[str, Any]) -> Export:
     fs.write("H_ccs_rcs", H)
     fs.write("H_rcs_ccs", inv_H(H))
     text = texts.finish()
-    return Export(text, f"{_slug(result.get('name'))}_transforms.yml", "application/x-yaml")
+    return Export(text, f"{file_slug(result.get('name'))}_transforms.yml", "application/x-yaml")
 
 
 def _xyz_quat_m(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -348,7 +349,7 @@ def ros2_static_transform_command(result: Mapping[str, Any], parent_frame: str =
         *_solution_lines(result, "H_rcs_ccs"),
     ]
     text = "#!/bin/sh\n" + "".join(f"# {c}\n" for c in comments) + f"{cmd}\n"
-    return Export(text, f"{_slug(result.get('name'))}_static_tf.sh", "text/x-shellscript")
+    return Export(text, f"{file_slug(result.get('name'))}_static_tf.sh", "text/x-shellscript")
 
 
 def _urdf_origin(result: Mapping[str, Any]) -> dict:
@@ -392,7 +393,7 @@ def urdf_robot(result: Mapping[str, Any], parent_link: str = "base_link",
     robot.append(joint)
     ET.indent(robot)
     text = '<?xml version="1.0"?>\n' + _urdf_comment(result) + ET.tostring(robot, encoding="unicode") + "\n"
-    return Export(text, f"{_slug(result.get('name'))}_camera.urdf", "application/xml")
+    return Export(text, f"{file_slug(result.get('name'))}_camera.urdf", "application/xml")
 
 
 def urdf_joint(result: Mapping[str, Any], parent_link: str = "base_link",
@@ -403,7 +404,7 @@ def urdf_joint(result: Mapping[str, Any], parent_link: str = "base_link",
     ET.indent(joint)
     text = ("<!-- snippet for pasting into a <robot>; not a URDF file on its own -->\n"
             + _urdf_comment(result) + ET.tostring(joint, encoding="unicode") + "\n")
-    return Export(text, f"{_slug(result.get('name'))}_camera_joint_snippet.xml", "application/xml")
+    return Export(text, f"{file_slug(result.get('name'))}_camera_joint_snippet.xml", "application/xml")
 
 
 def halcon_pose_text(H: np.ndarray, pose_type: int = 0, comments: Sequence[str] = ()) -> str:
@@ -447,7 +448,7 @@ def halcon_pose(result: Mapping[str, Any], which: str = "H_ccs_rcs", pose_type: 
     halcon_name = "BaseInCamPose" if which == "H_ccs_rcs" else "CamInBasePose"
     text = halcon_pose_text(H, pose_type, [f"chaincal {halcon_name} ({which}, mm in chaincal, m here)",
                                            *_solution_lines(result, which)])
-    return Export(text, f"{_slug(result.get('name'))}_{halcon_name}.dat", "text/plain")
+    return Export(text, f"{file_slug(result.get('name'))}_{halcon_name}.dat", "text/plain")
 
 
 # --------------------------------------------------------------------------------------------
@@ -469,7 +470,7 @@ def camera_opencv_yaml(camera: Any, name: str = "camera") -> Export:
     fs.write("image_height", int(h))
     fs.write("camera_matrix", K)
     fs.write("distortion_coefficients", dist.reshape(1, -1) if len(dist) else np.zeros((1, 0)))
-    return Export(texts.finish(), f"{_slug(name, 'camera')}_opencv.yml", "application/x-yaml")
+    return Export(texts.finish(), f"{file_slug(name, 'camera')}_opencv.yml", "application/x-yaml")
 
 
 def camera_info_yaml(camera: Any, name: str = "camera") -> Export:
@@ -480,7 +481,7 @@ def camera_info_yaml(camera: Any, name: str = "camera") -> Export:
     terms (12, 14 coefficients) have no ROS equivalent and raise :class:`ExportError`.
     ``rectification_matrix`` is the identity and ``projection_matrix`` = [K | 0] (monocular).
     """
-    import yaml
+    import yaml  # deferred: PyYAML only for the YAML exports
 
     K, dist, w, h = _camera_arrays(camera)
     n = len(dist)
@@ -507,7 +508,7 @@ def camera_info_yaml(camera: Any, name: str = "camera") -> Export:
         "projection_matrix": {"rows": 3, "cols": 4, "data": [float(v) for v in P.ravel()]},
     }
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
-    return Export(text, f"{_slug(name, 'camera')}_camera_info.yaml", "application/x-yaml")
+    return Export(text, f"{file_slug(name, 'camera')}_camera_info.yaml", "application/x-yaml")
 
 
 # --------------------------------------------------------------------------------------------
@@ -553,7 +554,7 @@ def metrics_csv(source: Mapping[str, Any] | Sequence[Mapping[str, Any]],
                     _num(p["e_px"]),
                     _num(dx), _num(dy), _num(px), _num(py), _num(mx), _num(my),
                     _num(p.get("depth_mm", math.nan))])
-    name = filename or (f"{_slug(source.get('name'))}_metrics.csv" if isinstance(source, Mapping)
+    name = filename or (f"{file_slug(source.get('name'))}_metrics.csv" if isinstance(source, Mapping)
                         and source.get("name") else "evaluation_metrics.csv")
     return Export(buf.getvalue(), name, "text/csv")
 
@@ -586,7 +587,7 @@ def metrics_summary_csv(summaries: Mapping[str, Mapping[str, Any]] | Mapping[str
 
 def result_json(result: Mapping[str, Any]) -> Export:
     """The result document itself (``chaincal-result/1``), pretty-printed."""
-    return Export(json.dumps(result, indent=2, allow_nan=False), f"{_slug(result.get('name'))}_result.json",
+    return Export(json.dumps(result, indent=2, allow_nan=False), f"{file_slug(result.get('name'))}_result.json",
                   "application/json")
 
 
@@ -611,7 +612,7 @@ def all_exports(result: Mapping[str, Any], cameras: Mapping[str, Any] | None = N
     ev = result.get("evaluation")
     if ev and ev.get("shots"):
         out.append(metrics_csv(result))
-        out.append(metrics_summary_csv(ev["summary"], f"{_slug(result.get('name'))}_summary.csv"))
+        out.append(metrics_summary_csv(ev["summary"], f"{file_slug(result.get('name'))}_summary.csv"))
     else:
         skipped.append("no metrics CSV: the result has no evaluation (no reference point and shots)")
     return out
@@ -620,7 +621,6 @@ def all_exports(result: Mapping[str, Any], cameras: Mapping[str, Any] | None = N
 def scene_page(bundle, result: Mapping[str, Any], images=None) -> Export:
     """The session's 3D view as a self-contained HTML page (:func:`chaincal.scene3d.scene_html`;
     needs the bundle the result was computed from, and viser)."""
-    from .scene3d import scene_html
 
-    return Export(scene_html(bundle, result, images), f"{_slug(result.get('name'))}_scene.html",
+    return Export(scene_html(bundle, result, images), f"{file_slug(result.get('name'))}_scene.html",
                   "text/html; charset=utf-8")

@@ -65,7 +65,7 @@ def rvec_tvec_from_H(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def Rz_deg(yaw_deg: float) -> np.ndarray:
     """Rotation (3, 3) by ``yaw_deg`` degrees about z."""
-    from scipy.spatial.transform import Rotation  # imported on use: chaincal run starts faster
+    from scipy.spatial.transform import Rotation  # deferred: scipy.spatial loads on first use (chaincal run starts faster)
 
     return Rotation.from_euler("z", yaw_deg, degrees=True).as_matrix()
 
@@ -86,7 +86,7 @@ def is_rigid(H: np.ndarray, tol: float = 1e-6) -> bool:
 def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray | None = None) -> float:
     """Geodesic angle in degrees between two rotations (3, 3) (or of one rotation)."""
     R = R_a if R_b is None else R_a.T @ R_b
-    from scipy.spatial.transform import Rotation
+    from scipy.spatial.transform import Rotation  # deferred: scipy.spatial loads on first use (chaincal run starts faster)
 
     return float(np.degrees(Rotation.from_matrix(R).magnitude()))
 
@@ -98,7 +98,7 @@ def mean_rotation(Rs: np.ndarray, weights: np.ndarray | None = None) -> np.ndarr
     matrices; scipy's ``Rotation.mean`` computes exactly this mean.
     """
     Rs = np.asarray(Rs, dtype=float).reshape(-1, 3, 3)
-    from scipy.spatial.transform import Rotation
+    from scipy.spatial.transform import Rotation  # deferred: scipy.spatial loads on first use (chaincal run starts faster)
 
     return Rotation.from_matrix(Rs).mean(weights=weights).as_matrix()
 
@@ -120,7 +120,7 @@ def pose_difference(H_a: np.ndarray, H_b: np.ndarray) -> tuple[float, float]:
 def pose_differences(H_a: np.ndarray, Hs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`pose_difference` of one pose (4, 4) against each of poses (N, 4, 4): translation
     distances [mm] (N,) and rotation angles [deg] (N,)."""
-    from scipy.spatial.transform import Rotation
+    from scipy.spatial.transform import Rotation  # deferred: scipy.spatial loads on first use (chaincal run starts faster)
 
     Hs = np.asarray(Hs, float).reshape(-1, 4, 4)
     dt = np.linalg.norm(Hs[:, :3, 3] - H_a[:3, 3], axis=1)

@@ -47,7 +47,7 @@ from scipy.spatial.transform import Rotation
 from . import budget_groups as bg
 from .adjust import AdjustSettings, adjusted_problem, one_blas_thread
 from .adjust.model import Capture, Corners, Problem
-from .adjust.observations import _stereo_sigma
+from .adjust.observations import stereo_sigma
 from .adjust.report import consider_covariance, consider_jacobian, random_covariance
 from .adjust.solve import jacobian, transfer
 from .bundle import Bundle
@@ -55,10 +55,10 @@ from .checks import CheckSettings
 from .consistency import predicted as consistency_predicted
 from .evaluation import evaluation_shots
 from .geometry import Rz_deg, inv_H, make_H, pose_difference, transform_points
-from .pipeline import _triangulation_covariance
+from .pipeline import triangulation_covariance
 from .robot import align_heading
 from .simulate.render import ScenePlate
-from .simulate.visibility import _in_image, plate_detectable
+from .simulate.visibility import in_image, plate_detectable
 
 DEFAULT_TARGET = {"translation_mm": 1.0, "rotation_deg": 0.05}
 KINDS = ("chain_image", "capture", "nest_stereo", "shot")
@@ -319,11 +319,11 @@ class Session:
             H_p0_cam = _look(eye, c, np.cross(self.up, front) if abs(front @ self.up) < 0.95 else
                              self.H_p0_p[ref][:3, 0])
             if not (plate_detectable(cam, H_p0_cam, self._plate(ref), self.scene, NEST_ANGLE_RANGE)
-                    and _in_image(cam, transform_points(inv_H(H_p0_cam), pts))):
+                    and in_image(cam, transform_points(inv_H(H_p0_cam), pts))):
                 continue
             new_sig, nest_rep = {}, {}
             for n, r in rep.items():
-                stereo_now = _stereo_sigma(self.result["calibration_object"], n)
+                stereo_now = stereo_sigma(self.result["calibration_object"], n)
                 after = _stereo_after(r, eye, surf[n], ns.pick_sigma_px, float(np.sqrt(cam.K[0, 0] * cam.K[1, 1])))
                 nst = self.nest_rows[n][0] if n in self.nest_rows else None
                 if nst is None:
@@ -389,7 +389,7 @@ class Session:
             T[:3, 3] = T1[:3, 3] + step * vh
             p_c = transform_points(X @ inv_H(T), p_ref)
             depth = float(p_c[0, 2])
-            if not (SHOT_DEPTH_MM[0] < depth < SHOT_DEPTH_MM[1] and _in_image(cam, p_c, 0.05)):
+            if not (SHOT_DEPTH_MM[0] < depth < SHOT_DEPTH_MM[1] and in_image(cam, p_c, 0.05)):
                 continue
             px = cam.project(p_c)[0]
             _, P = consistency_predicted(X, current.cov, [(px, T)], [cam], p_ref, refl_rcs, tilt, heading_sigma, pick)
@@ -452,7 +452,7 @@ def _wrap(a: float) -> float:
 
 
 def _stereo_after(rep: dict, eye: np.ndarray, X: np.ndarray, pick_sigma_px: float, f_px: float) -> float:
-    """Predicted stereo sigma [mm] of a nest (the adjustment's :func:`_stereo_sigma`) after one
+    """Predicted stereo sigma [mm] of a nest (the adjustment's :func:`stereo_sigma`) after one
     more ray from the camera centre ``eye`` (3,) [mm, P0] to its surface point ``X`` (3,).
 
     The pick sigma through the rays' geometry (``sigma_mm``) is recomputed with the new ray; the
@@ -461,7 +461,7 @@ def _stereo_after(rep: dict, eye: np.ndarray, X: np.ndarray, pick_sigma_px: floa
     by ``(2n - 1)(n - 1) / ((n + 1)(2n - 3))`` with one more ray."""
     rays = [(np.array(r["origin_mm"], float), np.array(r["direction"], float), float(r["f_px"])) for r in rep["rays"]]
     d = (X - eye) / np.linalg.norm(X - eye)
-    cov = _triangulation_covariance(X, rays + [(eye, d, f_px)], pick_sigma_px)
+    cov = triangulation_covariance(X, rays + [(eye, d, f_px)], pick_sigma_px)
     geom = float(np.sqrt(np.mean(np.diag(cov)[:2])))
     dist = np.asarray(rep.get("ray_distances_mm") or [], float)
     n = len(dist)

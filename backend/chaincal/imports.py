@@ -21,8 +21,10 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from pydantic import ValidationError
 from scipy.optimize import least_squares
 
+from .bundle import CameraSpec
 from .errors import ChaincalError
 from .halcon_pose import POSE_TYPES, pose_to_H
 from .nesting import MAX_DEPTH, text_depth
@@ -381,9 +383,7 @@ def read_halcon_camera(text: str | bytes, file: str = "camera.dat", n_dist: int 
 # OpenCV FileStorage and ROS camera_info
 # --------------------------------------------------------------------------------------------
 def _validate_spec(spec: dict, file: str) -> dict:
-    from pydantic import ValidationError
 
-    from .bundle import CameraSpec
 
     try:
         return CameraSpec.model_validate(spec).model_dump()
@@ -467,7 +467,7 @@ def read_camera_info_yaml(text: str | bytes, file: str = "camera_info.yaml") -> 
     ``distortion_model`` must be ``plumb_bob`` or ``rational_polynomial`` (``equidistant``
     fisheye cameras are refused).
     """
-    import yaml
+    import yaml  # deferred: PyYAML only for camera_info files
 
     check_nesting(text.decode("utf-8", errors="replace") if isinstance(text, bytes) else text, file)
     try:

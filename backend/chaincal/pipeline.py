@@ -11,6 +11,8 @@ bundle names (``P0`` ...). ``H_a_b`` maps points from frame b into frame a.
 
 from __future__ import annotations
 
+import copy
+import io
 import platform
 from collections import deque
 from dataclasses import dataclass, field
@@ -22,6 +24,7 @@ import numpy as np
 from . import __version__
 from .bundle import Bundle, ImageSource, sha256
 from .checks import Check, CheckSettings
+from .concurrent_detect import detect_images
 from .conventions import pose_conventions
 from .errors import ConsistencyError, DetectionError, GeometryError
 from .geometry import (CameraModel, Registration, check_not_collinear, inv_H, mean_pose,
@@ -110,7 +113,6 @@ class DetectionCache:
         ConsistencyError
             An image's size (read from its header) differs from its camera's ``width`` x ``height``.
         """
-        from .concurrent_detect import detect_images
 
         todo = [n for n in names if n not in self.cache]
         self.cache.update(detect_images(self.images, dict(self.bundle.plates), todo, report))
@@ -124,9 +126,8 @@ class DetectionCache:
 
 def _header_size(data: bytes) -> tuple[int, int] | None:
     """(width, height) from an image file's header (no decoding), or None if unknown."""
-    import io
 
-    from PIL import Image, UnidentifiedImageError
+    from PIL import Image, UnidentifiedImageError  # deferred: Pillow only to read an image header
 
     try:
         with Image.open(io.BytesIO(data)) as im:
@@ -343,7 +344,7 @@ def nests_by_stereo(bundle: Bundle, dets: DetectionCache, settings: PipelineSett
     for n, rs in sorted(rays.items()):
         X, dist = triangulate_rays(np.array([r[0] for r in rs]), np.array([r[1] for r in rs]))
         nests[n] = X - ns.reflector_offset_mm * e_z
-        cov = _triangulation_covariance(X, rs, ns.pick_sigma_px)
+        cov = triangulation_covariance(X, rs, ns.pick_sigma_px)
         report[n] = {"surface_point_mm": X.tolist(), "ray_distances_mm": dist.tolist(),
                      "sigma_mm": float(np.sqrt(np.mean(np.diag(cov)[:2]))),
                      "sigma_normal_mm": float(np.sqrt(cov[2, 2])),
@@ -354,7 +355,7 @@ def nests_by_stereo(bundle: Bundle, dets: DetectionCache, settings: PipelineSett
     return nests, report
 
 
-def _triangulation_covariance(X: np.ndarray, rays: list, pick_sigma_px: float) -> np.ndarray:
+def triangulation_covariance(X: np.ndarray, rays: list, pick_sigma_px: float) -> np.ndarray:
     """Covariance (3, 3) [mm^2, P0 axes] of a point triangulated from ``rays`` (origin (3,),
     direction (3,), focal length [px]) whose pixels each have ``pick_sigma_px`` per axis: a ray
     at range r is then off by ``pick_sigma_px * r / f`` across its direction."""
@@ -419,7 +420,6 @@ def _software() -> dict:
 
 def settings_for(bundle: Bundle, settings: PipelineSettings | None = None) -> PipelineSettings:
     """The pipeline settings with the bundle's ``settings`` block applied (a copy)."""
-    import copy
 
     s = copy.deepcopy(settings or PipelineSettings())
     bs = bundle.settings
@@ -433,31 +433,33 @@ def settings_for(bundle: Bundle, settings: PipelineSettings | None = None) -> Pi
 
 
 @dataclass
-class _Registration:
+class TrackerRegistration:
+    """The nests in P0, the point fit mapping them into the tracker frame, and the nest names."""
+
     nests_p0: dict
     stereo_report: dict | None
     H_p0_tcs: np.ndarray
-    reg: Registration
+    fit: Registration  # H_p0_tcs from the nests; residuals, norms, rms, max [mm]
     names: list[str]
 
     def to_dict(self, tol_mm: float, ref: str) -> dict:
         n = self.names
         return {"nests": n,
-                "residuals_mm": {x: self.reg.residuals[k].tolist() for k, x in enumerate(n)},
-                "residual_norms_mm": {x: float(self.reg.norms[k]) for k, x in enumerate(n)},
-                "rms_mm": self.reg.rms, "max_mm": self.reg.max, "tolerance_mm": tol_mm, "frame": ref}
+                "residuals_mm": {x: self.fit.residuals[k].tolist() for k, x in enumerate(n)},
+                "residual_norms_mm": {x: float(self.fit.norms[k]) for k, x in enumerate(n)},
+                "rms_mm": self.fit.rms, "max_mm": self.fit.max, "tolerance_mm": tol_mm, "frame": ref}
 
 
-def _registration(bundle: Bundle, dets: DetectionCache, settings: PipelineSettings) -> _Registration:
+def _registration(bundle: Bundle, dets: DetectionCache, settings: PipelineSettings) -> TrackerRegistration:
     stereo_report = None
     if bundle.nest_stereo is not None:
         nests_p0, stereo_report = nests_by_stereo(bundle, dets, settings)
     else:
         nests_p0 = {k: np.array(v, float) for k, v in bundle.nests_in_reference_plate.items()}
     nests_tcs = {k: np.array(v, float) for k, v in bundle.tracker.nests.items()}
-    H_p0_tcs, reg, names = register_tracker(nests_p0, nests_tcs, settings,
+    H_p0_tcs, fit, names = register_tracker(nests_p0, nests_tcs, settings,
                                             "nest_stereo" if stereo_report is not None else "nests_in_reference_plate")
-    return _Registration(nests_p0, stereo_report, H_p0_tcs, reg, names)
+    return TrackerRegistration(nests_p0, stereo_report, H_p0_tcs, fit, names)
 
 
 def heading_of(bundle: Bundle) -> HeadingAlignment | None:
@@ -517,7 +519,7 @@ def run_pipeline(bundle: Bundle, images: ImageSource, progress: Progress | None 
     settings : tolerances; the bundle's ``settings`` block overrides its fields.
     detections : detection cache (default: detect in ``images``).
     """
-    from .solution import finish_result
+    from .solution import finish_result  # deferred: loads scipy; up to the detections a run imports none (cli.AFTER_DETECTION)
 
     settings = settings_for(bundle, settings)
     warnings: list[str] = []
@@ -539,13 +541,13 @@ def run_pipeline(bundle: Bundle, images: ImageSource, progress: Progress | None 
                 warnings.append(f"chain image {l.image}: plate {p} reprojects with {pp.rms_px:.2f} px RMS")
     ref = bundle.reference_plate
     report(0.6, "nests and tracker registration")
-    reg = _registration(bundle, dets, settings)
-    if reg.reg.max > settings.registration_tolerance_mm:
-        worst = reg.names[int(np.argmax(reg.reg.norms))]
-        warnings.append(f"tracker registration: nest {worst} has a residual of {reg.reg.max:.3f} mm "
+    tracker = _registration(bundle, dets, settings)
+    if tracker.fit.max > settings.registration_tolerance_mm:
+        worst = tracker.names[int(np.argmax(tracker.fit.norms))]
+        warnings.append(f"tracker registration: nest {worst} has a residual of {tracker.fit.max:.3f} mm "
                         f"(tolerance {settings.registration_tolerance_mm} mm)")
     heading = heading_of(bundle)
-    captures, capture_poses, paths = _captures(bundle, dets, links, reg.H_p0_tcs, heading, settings, report)
+    captures, capture_poses, paths = _captures(bundle, dets, links, tracker.H_p0_tcs, heading, settings, report)
     Hs = np.array([c["H_ccs_rcs"] for c in captures])
     H_ccs_rcs = Hs[0] if len(Hs) == 1 else mean_pose(Hs)
     capture_spread = None
@@ -563,13 +565,13 @@ def run_pipeline(bundle: Bundle, images: ImageSource, progress: Progress | None 
         "conventions": pose_conventions(H_ccs_rcs),
         "calibration_object": {
             "reference_plate": ref, "observed_plate": observed, "path": path, "n_links": len(path) - 1,
-            "H_pn_p0": chain_transform(links, path).tolist(), "H_p0_tcs": reg.H_p0_tcs.tolist(),
+            "H_pn_p0": chain_transform(links, path).tolist(), "H_p0_tcs": tracker.H_p0_tcs.tolist(),
             "links": [l.to_dict() for l in links],
             "left_out": [{"index": x.index, "image": x.image, "plates": list(x.plates), "reason": x.reason}
                          for x in left_out],
-            "nests_p0_mm": {k: v.tolist() for k, v in reg.nests_p0.items()},
-            "nest_stereo": reg.stereo_report,
-            "registration": reg.to_dict(settings.registration_tolerance_mm, ref),
+            "nests_p0_mm": {k: v.tolist() for k, v in tracker.nests_p0.items()},
+            "nest_stereo": tracker.stereo_report,
+            "registration": tracker.to_dict(settings.registration_tolerance_mm, ref),
         },
         "heading_alignment": heading.to_dict() if heading else None,
         "captures": captures,
@@ -583,7 +585,7 @@ def run_pipeline(bundle: Bundle, images: ImageSource, progress: Progress | None 
     poses = [(f"chain[{l.index}]", f"chain image {l.image}", pp) for l in links for pp in l.poses.values()]
     poses += [(f"captures[{i}].image", f"robot capture {c['image']}", pp)
               for i, (c, pp) in enumerate(zip(captures, capture_poses))]
-    finish_result(result, bundle, settings, heading, poses, reg, report,
+    finish_result(result, bundle, settings, heading, poses, tracker, report,
                   chain_images_check(left_out, len(bundle.chain)))
     report(1.0, "done")
     return result

@@ -28,6 +28,7 @@ Units: mm, deg, px. Sigmas are those of H_ccs_rcs in CCS axes, order [rx, ry, rz
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import math
@@ -35,13 +36,18 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import chi2
 
 from . import budget_groups as bg
-from .adjust import AXES, AdjustSettings, _pose_error, adjust_result, tracker_sigma_mm
-from .bundle import Bundle, ImageSource
+from . import simulate as sim
+from .adjust import AXES, AdjustSettings, adjust_result, tracker_sigma_mm
+from .adjust.lie import pose_error
+from .bundle import Bundle, CameraSpec, ImageSource
+from .errors import ChaincalError
 from .geometry import CameraModel, inv_H, make_H, transform_points
 from .pipeline import DetectionCache, PipelineSettings, run_pipeline
-from .targets import PlateDetection
+from .simulate import ScenePlate, plate_pose, plate_specs
+from .targets import PlateDetection, PlateSpec
 
 DEFAULT_DESIGN = {"scene": "A", "images_per_link": 2, "captures": 3, "capture_spread_mm": 100.0,
                   "capture_spread_deg": 5.0, "scale": 1.0, "corner_sigma_px": 0.1,
@@ -52,8 +58,6 @@ DEFAULT_DESIGN = {"scene": "A", "images_per_link": 2, "captures": 3, "capture_sp
 # synthetic observations of a design
 # --------------------------------------------------------------------------------------------
 def _custom_layout(n_mid: int, span: float, rng):
-    from .simulate import ScenePlate, _plate_pose, plate_specs
-    from .targets import PlateSpec
     base = plate_specs("A")
     ref, mid, obs = base["P0"], base["P1"], base["P2"]
     specs = [ref] + [mid] * n_mid + [obs]
@@ -64,13 +68,13 @@ def _custom_layout(n_mid: int, span: float, rng):
         sp = PlateSpec(**{**sp.model_dump(), "first_marker_id": 100 * k})
         x = span * k / (n - 1)
         if k == 0:
-            H = _plate_pose(sp, [x, 0.0, 910.0], -90 + rng.uniform(-10, 10), rng.uniform(0, 12))
+            H = plate_pose(sp, [x, 0.0, 910.0], -90 + rng.uniform(-10, 10), rng.uniform(0, 12))
             plates.append(ScenePlate(f"P{k}", sp, H, 32.0, nests))
         elif k == n - 1:
-            H = _plate_pose(sp, [x, 0.0, 930.0], -90 + 27 * (1 if rng.random() < 0.5 else -1), 17.0)
+            H = plate_pose(sp, [x, 0.0, 930.0], -90 + 27 * (1 if rng.random() < 0.5 else -1), 17.0)
             plates.append(ScenePlate(f"P{k}", sp, H, 20.0))
         else:
-            H = _plate_pose(sp, [x, rng.uniform(-20, 20), 810.0], -90 + rng.uniform(-15, 15), 55.0)
+            H = plate_pose(sp, [x, rng.uniform(-20, 20), 810.0], -90 + rng.uniform(-15, 15), 55.0)
             plates.append(ScenePlate(f"P{k}", sp, H, 20.0))
     return plates
 
@@ -85,7 +89,6 @@ def synthesize(design: dict, seed: int | None = None, noise: bool = True):
         with the projected corners (no images); ``truth`` a dict with ``H_ccs_rcs`` (4, 4),
         ``H_pn_p0`` and the exact ``doc``/``dets`` to perturb.
     """
-    from . import simulate as sim
     d = {**DEFAULT_DESIGN, **design}
     seed = int(d["seed"] if seed is None else seed)
     # independent streams: more images or captures leave the rest of the geometry unchanged
@@ -96,14 +99,13 @@ def synthesize(design: dict, seed: int | None = None, noise: bool = True):
     scale = float(d["scale"])
     cams = {"aux": sim.aux_camera(scale), "robot": sim.robot_camera(scale)}
     for k, v in (d.get("cameras") or {}).items():
-        from .bundle import CameraSpec
         cams[k] = CameraSpec(**v).model_obj()
     if d.get("n_intermediate") is not None or d.get("span_mm") is not None:
         n_mid = int(d.get("n_intermediate") if d.get("n_intermediate") is not None else 1)
         plates = _custom_layout(n_mid, float(d.get("span_mm") or DEFAULT_SPAN_MM), rng)
         sides = ["front"] * (len(plates) - 1)
     else:
-        plates = sim._layout(d["scene"], rng)
+        plates = sim.plate_layout(d["scene"], rng)
         sides = {"A": ["front", "front"], "B": ["back", "top", "front"]}[d["scene"]]
     names = [p.name for p in plates]
     factors = _print_factors(d, names, seed)
@@ -112,7 +114,7 @@ def synthesize(design: dict, seed: int | None = None, noise: bool = True):
     p0, pn = plates[0], plates[-1]
     # tracker frame
     phi = rng.uniform(-180, 180)
-    centroid = np.mean([sim._centre(p) for p in plates], axis=0)
+    centroid = np.mean([sim.plate_centre(p) for p in plates], axis=0)
     origin = centroid + rng.uniform(3000, 5000) * np.array([math.cos(math.radians(phi)), math.sin(math.radians(phi)), 0])
     origin[2] = rng.uniform(1200, 1600)
     H_w_tcs = make_H(sim.Rz_deg(rng.uniform(-180, 180)), origin)
@@ -138,7 +140,7 @@ def synthesize(design: dict, seed: int | None = None, noise: bool = True):
         r_aux = np.random.default_rng([seed, 10 + i])
         for _ in range(max(1, int(d["images_per_link"]))):
             k_img += 1
-            H_w_acs = sim._sample_chain_camera(cams["aux"], a, b, plates, sides[i], r_aux)
+            H_w_acs = sim.sample_chain_camera(cams["aux"], a, b, plates, sides[i], r_aux)
             img = f"chain/{k_img:02d}.png"
             observe(cams["aux"], inv_H(H_w_acs), [a, b], img)
             chain.append({"image": img, "camera": "aux", "plates": [a.name, b.name]})
@@ -151,10 +153,10 @@ def synthesize(design: dict, seed: int | None = None, noise: bool = True):
         return p + (r_noise.normal(0, tracker_sigma_mm(p, s), 3) if noise else 0.0)
 
     nests_tcs = {n: track(transform_points(H_tcs_p0, v)[0]).tolist() for n, v in zip(nest_names, nests_p0)}
-    H_rcs_ccs, reflector_rcs = sim._robot_mount(r_robot)
-    base_xy, base_yaw = sim._base_robot_pose(pn, H_rcs_ccs, r_robot)
+    H_rcs_ccs, reflector_rcs = sim.robot_mount(r_robot)
+    base_xy, base_yaw = sim.base_robot_pose(pn, H_rcs_ccs, r_robot)
     if d.get("robot_distance_mm"):
-        c = sim._centre(pn)[:2]
+        c = sim.plate_centre(pn)[:2]
         fwd = sim.Rz_deg(base_yaw) @ H_rcs_ccs[:3, 2]
         fwd = fwd[:2] / np.linalg.norm(fwd[:2])
         cam_xy = c - float(d["robot_distance_mm"]) * fwd
@@ -168,8 +170,8 @@ def synthesize(design: dict, seed: int | None = None, noise: bool = True):
             else:
                 xy = base_xy + r_caps.uniform(-sp_mm, sp_mm, 2)
                 yaw = base_yaw + r_caps.uniform(-sp_deg, sp_deg)
-            H_w_rcs = sim._robot_pose_w(xy, yaw)
-            if sim._plate_ok(cams["robot"], H_w_rcs @ H_rcs_ccs, pn, plates, (10.0, 65.0)):
+            H_w_rcs = sim.robot_pose_w(xy, yaw)
+            if sim.plate_ok(cams["robot"], H_w_rcs @ H_rcs_ccs, pn, plates, (10.0, 65.0)):
                 break
         H_tcs_rcs = H_tcs_w @ H_w_rcs
         img = f"robot/{k + 1:02d}.png"
@@ -305,7 +307,6 @@ AUTO_NOTE = (" A calibration estimates them only with settings.plate_scale estim
 
 def monte_carlo_runs(design: dict, n: int, rng_seed: int = 1, C_pred: np.ndarray | None = None) -> dict:
     """``n`` noisy repetitions of a design (same geometry): errors of sequential and adjusted."""
-    from scipy.stats import chi2
     d = {**DEFAULT_DESIGN, **design}
     e_seq, e_adj, inside, significant = [], [], [], []
     scales: dict[str, dict[str, list]] = {}
@@ -323,8 +324,8 @@ def monte_carlo_runs(design: dict, n: int, rng_seed: int = 1, C_pred: np.ndarray
                 e["error"].append(b["estimate"] - truth["plate_scale"][p])
                 e["sigma"].append(b["sigma"])
         T = truth["H_ccs_rcs"]
-        e1 = _pose_error(np.array(res["H_ccs_rcs"]), T)
-        e2 = _pose_error(np.array(adj["H_ccs_rcs"]), T)
+        e1 = pose_error(np.array(res["H_ccs_rcs"]), T)
+        e2 = pose_error(np.array(adj["H_ccs_rcs"]), T)
         e_seq.append(e1)
         e_adj.append(e2)
         C = np.array(adj["covariance"]["H_ccs_rcs"]["matrix"])
@@ -399,7 +400,6 @@ _NUMERIC = {"images_per_link": 1, "captures": 1, "capture_spread_mm": 0, "captur
 
 def validate_design(design: dict, where: str = "design") -> None:
     """Raise :class:`ChaincalError` naming the field of a design that cannot be planned."""
-    from .errors import ChaincalError
     if not isinstance(design, dict):
         raise ChaincalError("a design must be a JSON object", field=where)
     known = set(DEFAULT_DESIGN) | set(_NUMERIC) | {"name", "cameras", "candidates", "scene", "seed", "print_scale"}
@@ -534,7 +534,6 @@ def add_plan_command(subparsers) -> None:
 
 
 def cmd_plan(args) -> int:
-    from .errors import ChaincalError
     design: dict = {}
     if args.design:
         path = Path(args.design)
@@ -573,7 +572,6 @@ def cmd_plan(args) -> int:
 
 def main_plan(argv=None) -> int:
     """Stand-alone entry: ``python -m chaincal.planner --scene A B``."""
-    import argparse
     ap = argparse.ArgumentParser(prog="chaincal")
     sub = ap.add_subparsers(dest="command", required=True)
     add_plan_command(sub)

@@ -25,6 +25,7 @@ from . import __version__
 from .report_calibration import calibration_report
 from .report_writer import ReportWriter
 from .report_writer import fmt_num as _f
+from .studies import plot_accuracy, plot_precision
 
 __all__ = ["calibration_report", "study_report", "ReportWriter"]
 
@@ -34,7 +35,6 @@ __all__ = ["calibration_report", "study_report", "ReportWriter"]
 # --------------------------------------------------------------------------------------------
 def study_report(study: Mapping[str, Any], extra: Mapping[str, Any] | None = None) -> bytes:
     """PDF report of a study (:func:`chaincal.studies.compute_study` output)."""
-    from .studies import plot_accuracy, plot_precision
 
     name = study.get("name") or "study"
     w = ReportWriter(f"chaincal study report - {name}")

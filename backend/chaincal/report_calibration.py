@@ -15,6 +15,10 @@ from .report_summary import (RPY_CONVENTION, correlation, pose_covariance_rcs, r
                              solution_difference, verdict)
 from .report_writer import ReportWriter
 from .report_writer import fmt_num as _f
+from . import report_diagnostics as rd
+from .report_figures import eperp_distance_figure, image_figure, image_residuals, registration_figure
+from .report_guidance import guidance_section
+from .studies import StudyGroup, calibration_from_result, compute_study, plot_accuracy
 
 __all__ = ["calibration_report"]
 
@@ -41,7 +45,6 @@ def _single_study(result: Mapping[str, Any], bundle) -> dict | None:
     """A one-calibration 'study' of the result's own evaluation (for the offset plot)."""
     if not result.get("evaluation") or bundle is None or not bundle.evaluation:
         return None
-    from .studies import StudyGroup, calibration_from_result, compute_study
 
     return compute_study([StudyGroup("this calibration", [calibration_from_result(result, "result")], "own")],
                          {"own": bundle})
@@ -89,7 +92,6 @@ def calibration_report(result: Mapping[str, Any], bundle=None, extra: Mapping[st
            "Reprojection residuals everywhere: projected minus detected (dx, dy).")
     residuals = None
     if bundle is not None and images is not None:
-        from .report_figures import image_residuals
 
         residuals = image_residuals(result, bundle, images)
     _section_inputs(w, result)
@@ -101,7 +103,6 @@ def calibration_report(result: Mapping[str, Any], bundle=None, extra: Mapping[st
     _adjusted_section(w, result)
     _section_diagnostics(w, result, bundle, residuals)
     if guidance:
-        from .report_guidance import guidance_section
 
         guidance_section(w, guidance["history"], guidance["target"])
     return w.close()
@@ -109,7 +110,6 @@ def calibration_report(result: Mapping[str, Any], bundle=None, extra: Mapping[st
 
 def _section_diagnostics(w: ReportWriter, result: Mapping[str, Any], bundle, residuals) -> None:
     """Section 9: residual diagnostics, sensor coverage, observation geometry."""
-    from . import report_diagnostics as rd
 
     w.heading("9. Residual diagnostics and observation geometry")
     if bundle is None:
@@ -363,7 +363,6 @@ def _image_pages(w: ReportWriter, residuals, kind: str, bundle) -> None:
     if residuals is None:
         w.para("Images not attached to this report: no per-image corners and residuals.")
         return
-    from .report_figures import image_figure
 
     plates = list(bundle.plates)
     for ir in residuals:
@@ -408,7 +407,6 @@ def _section_registration(w: ReportWriter, result: Mapping[str, Any]) -> None:
     w.kv([("residual = H_p0_tcs p_tcs - p_p0, in", reg["frame"]), ("RMS mm", _f(reg["rms_mm"], 4)),
           ("max mm", _f(reg["max_mm"], 4)),
           ("verdict", "PASS" if reg["max_mm"] <= tol else f"FAIL (max {reg['max_mm']:.4f} > {tol} mm)")])
-    from .report_figures import registration_figure
 
     w.figure(registration_figure(reg), dpi=150)
     ns = co.get("nest_stereo")
@@ -453,7 +451,6 @@ def _section_evaluation(w: ReportWriter, result: Mapping[str, Any], bundle) -> N
     w.table(["metric", "mean", "RMS", "max", "median", "N"],
             [["e_perp (mm)", *(_f(s["e_perp_mm"][k], 3) for k in ("mean", "rms", "max", "median")), s["n"]],
              ["e_px (px)", *(_f(s["e_px"][k], 3) for k in ("mean", "rms", "max", "median")), s["n"]]])
-    from .report_figures import eperp_distance_figure
 
     C, _ = pose_covariance_rcs(result, "H_ccs_rcs")
     w.figure(eperp_distance_figure(ev["shots"], None if C is None else (C, np.asarray(result["H_ccs_rcs"], float))),
@@ -463,7 +460,6 @@ def _section_evaluation(w: ReportWriter, result: Mapping[str, Any], bundle) -> N
               _f(p["point_px"][0], 2), _f(p["point_px"][1], 2), _f(p["depth_mm"], 1)] for p in ev["shots"]])
     st = _single_study(result, bundle)
     if st is not None:
-        from .studies import plot_accuracy
 
         w.figure(plot_accuracy(st, width_in=5.0), height_in=5.2)
 

@@ -144,8 +144,8 @@ def normalised_residuals(residuals: Sequence[ImageResiduals], result: Mapping[st
 def diagnostics_figure(residuals: Sequence[ImageResiduals], result: Mapping[str, Any], plates: list[str]):
     """Three panels: normalised residual histogram vs N(0, 1), RMS per image and plate (bars),
     |residual| against the distance from the image centre."""
-    import matplotlib
-    from matplotlib.figure import Figure
+    import matplotlib  # deferred: matplotlib (~0.4 s) loads on the first figure
+    from matplotlib.figure import Figure  # deferred: matplotlib (~0.4 s) loads on the first figure
 
     with matplotlib.rc_context({"text.parse_math": False}):
         fig = Figure(figsize=(7.1, 5.6))
@@ -197,8 +197,8 @@ def diagnostics_figure(residuals: Sequence[ImageResiduals], result: Mapping[str,
 
 def coverage_figure(coverage: Mapping[str, dict]):
     """Per camera, the corner count per sensor cell (heat map, the image's aspect)."""
-    import matplotlib
-    from matplotlib.figure import Figure
+    import matplotlib  # deferred: matplotlib (~0.4 s) loads on the first figure
+    from matplotlib.figure import Figure  # deferred: matplotlib (~0.4 s) loads on the first figure
 
     cams = list(coverage)
     with matplotlib.rc_context({"text.parse_math": False}):

@@ -18,9 +18,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
+import cv2
 import numpy as np
 
 from .errors import ChaincalError
+from .targets import PoseLimits, detect_plates, estimate_pose, to_gray8
 
 __all__ = ["PLATE_COLOURS", "plate_colour", "ImageResiduals", "image_residuals", "image_figure",
            "registration_figure", "eperp_distance_figure", "predicted_eperp_mm"]
@@ -36,7 +38,7 @@ def _plain_text(make):
 
     @functools.wraps(make)
     def wrapper(*a, **kw):
-        import matplotlib
+        import matplotlib  # deferred: matplotlib (~0.4 s) loads on the first figure
 
         with matplotlib.rc_context({"text.parse_math": False}):
             return make(*a, **kw)
@@ -80,9 +82,7 @@ class ImageResiduals:
 
 
 def _downscaled_gray(img: np.ndarray) -> np.ndarray:
-    import cv2
 
-    from .targets import to_gray8
 
     g = to_gray8(img)
     s = DRAW_PX / max(g.shape[:2])
@@ -97,7 +97,6 @@ def image_residuals(result: Mapping[str, Any], bundle, images) -> list[ImageResi
     The plates are detected on the full image and their poses estimated with the bundle's
     camera (:func:`chaincal.targets.estimate_pose`), as in the pipeline.
     """
-    from .targets import PoseLimits, detect_plates, estimate_pose
 
     todo = [("chain", l["image"], l["camera"], list(l["plates"]),
              f"chain image {l['index']}: {l['image']} ({l['camera']}, {l['from']}->{l['to']})")
@@ -158,8 +157,8 @@ def image_figure(ir: ImageResiduals, plates: list[str]):
     corners zoomed with its residual vectors magnified and a scale arrow (middle), the
     residual-norm histogram per plate as outlines that do not hide each other (right).
     Residuals are projected minus detected."""
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Rectangle
+    from matplotlib.figure import Figure  # deferred: matplotlib (~0.4 s) loads on the first figure
+    from matplotlib.patches import Rectangle  # deferred: matplotlib (~0.4 s) loads on the first figure
 
     fig = Figure(figsize=(7.1, 3.1))
     ax = fig.add_axes([0.0, 0.02, 0.38, 0.84])
@@ -234,7 +233,7 @@ def _residual_inset(ax, c: np.ndarray, r: np.ndarray, box, col: str, title: str)
 @_plain_text
 def registration_figure(reg: Mapping[str, Any]):
     """Registration residual per nest: components x y z and norm (mm), the tolerance dashed."""
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # deferred: matplotlib (~0.4 s) loads on the first figure
 
     nests = list(reg["nests"])
     res = np.array([reg["residuals_mm"][n] for n in nests], float).reshape(-1, 3)
@@ -298,7 +297,7 @@ def eperp_distance_figure(shots: list[Mapping[str, Any]], predicted=None):
     :func:`predicted_eperp_mm`. Reference lines are drawn (and in the legend) only when they lie
     inside the plot.
     """
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # deferred: matplotlib (~0.4 s) loads on the first figure
 
     d = np.array([s["depth_mm"] for s in shots], float)
     e = np.array([s["e_perp_mm"] for s in shots], float)

@@ -9,6 +9,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import __version__
+from .studies import figure_bytes
 
 __all__ = ["ReportWriter", "A4", "MARGIN", "LINE", "fmt_num"]
 
@@ -38,10 +39,10 @@ class ReportWriter:
     """
 
     def __init__(self, title: str):
-        import matplotlib
+        import matplotlib  # deferred: matplotlib (~0.4 s) loads on the first figure
 
         matplotlib.rcParams["pdf.fonttype"] = 42  # TrueType: extractable text
-        from matplotlib.backends.backend_pdf import PdfPages
+        from matplotlib.backends.backend_pdf import PdfPages  # deferred: matplotlib (~0.4 s) loads on the first figure
 
         self.title = title
         self.buf = io.BytesIO()
@@ -54,7 +55,7 @@ class ReportWriter:
 
     # ---- pages
     def new_page(self) -> None:
-        from matplotlib.figure import Figure
+        from matplotlib.figure import Figure  # deferred: matplotlib (~0.4 s) loads on the first figure
 
         if self.fig is not None:
             self._finish_page()
@@ -99,7 +100,7 @@ class ReportWriter:
         """One line of bold white text on a full-width coloured band (the verdict)."""
         h = 0.32
         self._need(h + 0.08)
-        from matplotlib.patches import Rectangle
+        from matplotlib.patches import Rectangle  # deferred: matplotlib (~0.4 s) loads on the first figure
 
         self.fig.patches.append(Rectangle((MARGIN / A4[0], (self.y - h) / A4[1]), (A4[0] - 2 * MARGIN) / A4[0],
                                           h / A4[1], transform=self.fig.transFigure, facecolor=colour,
@@ -145,8 +146,7 @@ class ReportWriter:
 
     def figure(self, src_fig, height_in: float | None = None, dpi: int = 200) -> None:
         """Place a matplotlib figure (rasterised at ``dpi``) at the current position."""
-        from .studies import figure_bytes
-        import matplotlib.image as mpimg
+        import matplotlib.image as mpimg  # deferred: matplotlib (~0.4 s) loads on the first figure
 
         w_in, h_in = src_fig.get_size_inches()
         width = A4[0] - 2 * MARGIN

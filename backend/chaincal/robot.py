@@ -67,7 +67,7 @@ def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
     def res(p):
         return np.linalg.norm(xy - p[:2], axis=1) - p[2]
 
-    from scipy.optimize import least_squares  # imported on use: chaincal run starts faster
+    from scipy.optimize import least_squares  # deferred: scipy.optimize (~0.3 s) only for the heading circle fit
 
     p = least_squares(res, np.r_[c0, r0], method="lm").x
     return p[:2], float(abs(p[2]))

@@ -53,7 +53,7 @@ def _wxyz(R: np.ndarray) -> np.ndarray:
 
 def thumbnail(img: np.ndarray, max_px: int = THUMB_PX) -> np.ndarray:
     """RGB uint8 thumbnail (longest side ``max_px``) of an 8/16-bit grey or BGR(A) image."""
-    import cv2
+    import cv2  # deferred: OpenCV only for the thumbnails
 
     a = np.asarray(img)
     if a.dtype != np.uint8:
@@ -472,7 +472,7 @@ def scene_html(bundle: Bundle, result: Mapping[str, Any], images: ImageSource | 
     A temporary viser server on a free loopback port is started, filled and stopped. ``hide``: as
     :func:`build_scene`'s.
     """
-    import viser
+    import viser  # deferred: viser (~1 s) only for the scene page
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:

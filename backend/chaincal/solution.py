@@ -16,8 +16,12 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from . import checks as ck
+from .adjust import adjust_result
 from .bundle import Bundle
+from .consistency import sigma_consistency_check
 from .conventions import pose_conventions
+from .errors import ChaincalError
+from .evaluation import accuracy, accuracy_summary, evaluation_shots
 from .geometry import inv_H
 
 SOLUTIONS = ("adjusted", "sequential")
@@ -25,8 +29,6 @@ SOLUTIONS = ("adjusted", "sequential")
 
 def _adjust(bundle: Bundle, result: dict) -> dict:
     """The ``adjusted`` block (or ``{"error": ...}``), with its outliers among the warnings."""
-    from .adjust import adjust_result
-    from .errors import ChaincalError
 
     warnings = result["warnings"]
     try:
@@ -145,7 +147,6 @@ def _set_solution(result: dict, adjusted: dict | None, preference: str) -> None:
 
 def _evaluate(result: dict, bundle: Bundle, heading, cs: ck.CheckSettings) -> list[ck.Check]:
     """``evaluation`` of the top-level solution (and the sequential summary); its checks."""
-    from .evaluation import accuracy, accuracy_summary, evaluation_shots
 
     if not (bundle.evaluation and bundle.evaluation.shots):
         return []
@@ -172,7 +173,6 @@ def _evaluate(result: dict, bundle: Bundle, heading, cs: ck.CheckSettings) -> li
 
 def _consistency(result: dict, bundle: Bundle, H, shots, cams, p_tcs, cs: ck.CheckSettings):
     """``evaluation.consistency`` of the shots against the adjustment's covariance (None without it)."""
-    from .consistency import sigma_consistency_check
 
     adj = result.get("adjusted")
     if not adj or "error" in adj or not adj.get("converged"):
@@ -208,7 +208,7 @@ def sanitize(doc: Any, path: str = "", found: list[str] | None = None) -> Any:
     return doc
 
 
-def finish_result(result: dict, bundle: Bundle, settings, heading, poses: list, reg,
+def finish_result(result: dict, bundle: Bundle, settings, heading, poses: list, tracker,
                   report: Callable[[float, str], None], extra_checks: Sequence[ck.Check] = ()) -> dict:
     """Complete a sequential result in place: adjustment, solution, evaluation, checks, no NaN.
 
@@ -218,7 +218,8 @@ def finish_result(result: dict, bundle: Bundle, settings, heading, poses: list, 
     settings : :class:`~chaincal.pipeline.PipelineSettings` (bundle settings applied).
     heading : the heading alignment or None.
     poses : (field, description, PlatePose) of every plate pose (chain images, captures).
-    reg : the tracker registration (``nests_p0``, ``H_p0_tcs``, ``reg``, ``names``).
+    tracker : the tracker registration, :class:`chaincal.pipeline.TrackerRegistration` (``nests_p0``,
+        ``H_p0_tcs``, ``fit``, ``names``).
     extra_checks : checks of earlier stages (``chain.images``), listed after the plate poses'.
     """
     cs = settings.checks
@@ -231,15 +232,15 @@ def finish_result(result: dict, bundle: Bundle, settings, heading, poses: list, 
     report(0.97, "evaluation and checks")
     found: list = []
     checks: list[ck.Check] = []
-    checks.append(ck.nest_distance_check(reg.nests_p0, {k: np.array(v, float) for k, v in bundle.tracker.nests.items()},
+    checks.append(ck.nest_distance_check(tracker.nests_p0, {k: np.array(v, float) for k, v in bundle.tracker.nests.items()},
                                          settings.nest_distance_tolerance_mm))
-    checks.append(ck.registration_check(reg.reg.norms, reg.names, settings.registration_tolerance_mm))
+    checks.append(ck.registration_check(tracker.fit.norms, tracker.names, settings.registration_tolerance_mm))
     checks += ck.pose_checks(poses, settings.link_rms_warn_px, cs.small_plate_corners, settings.pose_limits.ippe_ratio)
     checks += list(extra_checks)
     checks += ck.weak_link_checks(poses, {p: spec.n_corners for p, spec in bundle.plates.items()}, cs)
     checks += ck.tracker_range_checks(ck.tracker_readings(bundle), cs.tracker_range_mm)
     readings = [c.robot_pose for c in bundle.captures]
-    checks += ck.lever_arm_checks(result["captures"], reg.H_p0_tcs, bundle.robot.reflector_rcs, readings,
+    checks += ck.lever_arm_checks(result["captures"], tracker.H_p0_tcs, bundle.robot.reflector_rcs, readings,
                                   cs.robot_size_mm)
     checks += ck.reflector_rcs_checks(bundle.robot.reflector_rcs, np.asarray(result["H_rcs_ccs"], float),
                                       cs.robot_size_mm)

@@ -195,7 +195,7 @@ def compute_study(groups: Sequence[StudyGroup], evaluation_sets: Mapping[str, Bu
 # plots
 # --------------------------------------------------------------------------------------------
 def _figure(w_in: float, h_in: float):
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # deferred: matplotlib (~0.4 s) loads on the first figure
 
     return Figure(figsize=(w_in, h_in), dpi=100, layout="constrained")
 

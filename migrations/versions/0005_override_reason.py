@@ -1,4 +1,4 @@
-"""Finalisation: the reason given for accepting a result with failing checks (issue 10).
+"""Finalisation: the reason given for accepting a result with failing checks.
 
 Revision ID: 0005_override_reason
 Revises: 0004_accounts

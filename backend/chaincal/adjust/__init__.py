@@ -54,7 +54,6 @@ import dataclasses
 import numpy as np
 
 from ..bundle import Bundle
-from .lie import pose_error as _pose_error  # noqa: F401  (used by the planner)
 from .model import Problem
 from .observations import Observations, observations
 from .report import report
@@ -76,7 +75,7 @@ def one_blas_thread():
     """
     global _BLAS
     try:
-        from threadpoolctl import ThreadpoolController
+        from threadpoolctl import ThreadpoolController  # deferred: threadpoolctl scans the loaded BLAS libraries; only a solve that limits threads needs it
     except ImportError:
         return contextlib.nullcontext()
     if _BLAS is None:

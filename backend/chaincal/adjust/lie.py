@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from ..geometry import CameraModel, inv_H
 
-_D = np.diag([180.0 / math.pi] * 3 + [1.0] * 3)  # internal (rad, mm) -> reported (deg, mm)
+REPORT_UNITS = np.diag([180.0 / math.pi] * 3 + [1.0] * 3)  # internal (rad, mm) -> reported (deg, mm)
 
 
 def skew(a: np.ndarray) -> np.ndarray:

@@ -458,7 +458,7 @@ class Problem:
         """Finite-difference Jacobian (m, n) of the whitened residuals, grouped by the sparsity
         (the reference the analytic one is tested against; ``AdjustSettings.jacobian``).
         ``abs_step``: a number or one step per parameter (n,); default :meth:`fd_steps`."""
-        from scipy.optimize._numdiff import approx_derivative, group_columns
+        from scipy.optimize._numdiff import approx_derivative, group_columns  # deferred: scipy's finite differences serve only the Jacobian check
         A = self.sparsity().tocsc()
         abs_step = self.fd_steps() if abs_step is None else abs_step
         J = approx_derivative(self.residuals, x, method=method, abs_step=abs_step, sparsity=(A, group_columns(A)))

@@ -97,7 +97,7 @@ def observations(bundle: Bundle, result: dict, s: AdjustSettings, inputs: dict |
     nests_p0 = co["nests_p0_mm"]
     for name in sorted(nests_p0):
         p_tcs = np.array(bundle.tracker.nests[name], float)
-        stereo = _stereo_sigma(co, name)
+        stereo = stereo_sigma(co, name)
         sig = math.hypot(tracker_sigma_mm(p_tcs, s), s.nest_certificate_sigma_mm, stereo)
         nests.append(Nest(name, np.array(nests_p0[name], float), p_tcs, sig,
                           in_print=bundle.nest_stereo is not None))
@@ -260,7 +260,7 @@ def _link_start(links, chosen, ref) -> dict[str, np.ndarray]:
     return out
 
 
-def _stereo_sigma(co: dict, name: str) -> float:
+def stereo_sigma(co: dict, name: str) -> float:
     """Per-coordinate sigma [mm] of a nest triangulated from ``n`` rays (0 for certificate nests):
     the larger of the pick sigma propagated through the rays' geometry (in the plate plane,
     ``sigma_mm`` of the pipeline's report) and the RMS distance of its rays from the point /

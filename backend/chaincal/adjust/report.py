@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from ..geometry import inv_H, pose_difference, transform_points
-from .lie import _D, inverse_jacobian, project
+from .lie import REPORT_UNITS, inverse_jacobian, project
 from .advice import advice
 from .model import Problem
 from .scale import scale_block, scale_checks
@@ -25,7 +25,7 @@ def random_covariance(Ninv: np.ndarray, prob: Problem) -> np.ndarray:
     """Covariance (6, 6) of ``H_ccs_rcs`` without systematic terms, reported units (deg, mm),
     from the inverse normal matrix ``Ninv`` (n, n) of ``prob``."""
     sx = prob.slices["H_ccs_rcs"]
-    return _D @ Ninv[sx, sx] @ _D
+    return REPORT_UNITS @ Ninv[sx, sx] @ REPORT_UNITS
 
 
 def report(prob: Problem, x, res, result, flags, s: AdjustSettings, n_iter, plates=None,
@@ -124,7 +124,7 @@ def _budget(prob: Problem, x, J: np.ndarray, A: np.ndarray):
     budget = []
     for name, rows in prob.group_rows().items():
         B = J[rows] @ A.T  # (m_g, 6)
-        C = _D @ (B.T @ B) @ _D
+        C = REPORT_UNITS @ (B.T @ B) @ REPORT_UNITS
         budget.append((name, "random", C))
     # systematic (consider) terms
     sens_out = {}
@@ -167,7 +167,7 @@ def consider_covariance(consider: list[tuple[str, str, float]], A: np.ndarray, J
     """
     out, C = [], np.zeros((6, 6))
     for i, (cname, grp, sig) in enumerate(consider):
-        S = -_D @ (A @ JtD[:, i])
+        S = -REPORT_UNITS @ (A @ JtD[:, i])
         out.append((cname, grp, sig, S))
         C += np.outer(S, S) * sig**2
     return out, C

@@ -11,22 +11,26 @@ import asyncio
 import contextlib
 import json
 import logging
-from pathlib import Path
-
 import math
+from pathlib import Path
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
+from sqlalchemy.exc import DataError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from .. import __version__
 from ..errors import ChaincalError
-from . import auth
+from . import auth, security
 from .audit import AuditMiddleware
 from .db import Database, migrate
 from .errors import ServiceError, from_core
 from .jobs import WorkerPool
+from .routers import (bundles, calibration, catalog, downloads, guidance, images, jobs, planner, results,
+                      sessions, studies, users, viewer)
 from .settings import Settings
 from .textcheck import refuse_lone_surrogates
 
@@ -188,6 +192,90 @@ def validation_errors(errors) -> list[dict]:
     return out
 
 
+# -- error handlers: every refusal is a 4xx JSON body {"detail": {"message", "field", ...}} -------
+
+async def _service_error(request: Request, exc: ServiceError):
+    return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail()})
+
+
+async def _validation_error(request: Request, exc: RequestValidationError):
+    return JSONResponse(status_code=422, content={"detail": validation_errors(exc.errors())})
+
+
+async def _http_error(request: Request, exc: StarletteHTTPException):
+    # Starlette's own refusals (a malformed multipart body: 400) say a string; every answer
+    # of the API is the documented object {"message", "field"}
+    if exc.status_code in (204, 304) or exc.status_code < 200:
+        return Response(status_code=exc.status_code, headers=getattr(exc, "headers", None))
+    detail = exc.detail
+    if not isinstance(detail, dict):
+        detail = {"message": str(detail), "field": "body" if exc.status_code == 400 else None}
+    return JSONResponse(status_code=exc.status_code, content={"detail": detail},
+                        headers=getattr(exc, "headers", None))
+
+
+def _id_out_of_range(request: Request, limit: int) -> JSONResponse | None:
+    # an integer id beyond the store's range cannot exist: answer like an unknown id
+    big = [k for k, v in request.path_params.items()
+           if str(v).lstrip("-").isdigit() and abs(int(v)) > limit]
+    if not big:
+        return None
+    return JSONResponse(status_code=404, content={"detail": {
+        "message": f"no such {big[0]}: {request.path_params.get(big[0], '')} is out of range",
+        "field": big[0]}})
+
+
+async def _overflow(request: Request, exc: OverflowError):
+    # SQLite: beyond 64 bits
+    return _id_out_of_range(request, 2**63 - 1) or JSONResponse(status_code=404, content={
+        "detail": {"message": "no such id: out of range", "field": None}})
+
+
+async def _data_error(request: Request, exc: DataError):
+    # PostgreSQL: an id beyond its 32-bit integer columns, or a value it cannot hold
+    return _id_out_of_range(request, 2**31 - 1) or JSONResponse(status_code=422, content={
+        "detail": {"message": "a value the database cannot store "
+                              f"({str(exc.orig).splitlines()[0][:200]}); correct it and retry",
+                   "field": None}})
+
+
+async def _unencodable_text(request: Request, exc: UnicodeEncodeError):
+    # a lone surrogate that reached storage or an answer by a way textcheck does not watch,
+    # or a text that a header (Latin-1) cannot carry
+    bad = exc.object[exc.start:exc.end] if isinstance(exc.object, str) else ""
+    if bad and all("\ud800" <= c <= "\udfff" for c in bad):
+        message = ("a text holds a character that cannot be stored (a lone UTF-16 surrogate such "
+                   "as \\ud800); send valid Unicode text")
+    else:
+        message = (f"the text {bad!r} cannot be written as {exc.encoding} (where it was to go, e.g. "
+                   "a header of the answer); use other characters")
+    return JSONResponse(status_code=422, content={"detail": {"message": message, "field": "body"}})
+
+
+async def _core_error(request: Request, exc: ChaincalError):
+    e = from_core(exc)
+    return JSONResponse(status_code=e.status_code, content={"detail": e.detail()})
+
+
+ERROR_HANDLERS = {
+    ServiceError: _service_error,
+    RequestValidationError: _validation_error,
+    StarletteHTTPException: _http_error,
+    OverflowError: _overflow,
+    DataError: _data_error,
+    UnicodeEncodeError: _unencodable_text,
+    ChaincalError: _core_error,  # the core's bad input, mapped by errors.from_core
+}
+
+ROUTERS = (
+    bundles.router, sessions.router, images.router, jobs.router, results.router, catalog.router,
+    downloads.router, studies.router, viewer.router, planner.router, guidance.router,
+    users.router,  # accounts, tokens, login, audit trail
+    calibration.router,  # camera calibration from plate images, printable boards
+)
+"""Every router, mounted under ``/api`` in this order (the order routes are matched in)."""
+
+
 def create_app(settings: Settings | None = None, *, workers: int | None = None,
                run_migrations: bool = True, static_dir: Path | None = None) -> FastAPI:
     """Build the service.
@@ -233,91 +321,12 @@ def create_app(settings: Settings | None = None, *, workers: int | None = None,
         docs_url=None,  # /docs below: Swagger UI from the build, no CDN
         # who is asking, CSRF, role (service/auth.py); text that cannot be stored (textcheck.py)
         dependencies=[Depends(auth.guard), Depends(refuse_lone_surrogates)],
+        exception_handlers=ERROR_HANDLERS,
     )
     app.state.settings = settings
 
-    @app.exception_handler(ServiceError)
-    async def _service_error(request: Request, exc: ServiceError):
-        return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail()})
-
-    @app.exception_handler(RequestValidationError)
-    async def _validation_error(request: Request, exc: RequestValidationError):
-        return JSONResponse(status_code=422, content={"detail": validation_errors(exc.errors())})
-
-    from starlette.exceptions import HTTPException as StarletteHTTPException
-
-    @app.exception_handler(StarletteHTTPException)
-    async def _http_error(request: Request, exc: StarletteHTTPException):
-        # Starlette's own refusals (a malformed multipart body: 400) say a string; every answer
-        # of the API is the documented object {"message", "field"}
-        if exc.status_code in (204, 304) or exc.status_code < 200:
-            return Response(status_code=exc.status_code, headers=getattr(exc, "headers", None))
-        detail = exc.detail
-        if not isinstance(detail, dict):
-            detail = {"message": str(detail), "field": "body" if exc.status_code == 400 else None}
-        return JSONResponse(status_code=exc.status_code, content={"detail": detail},
-                            headers=getattr(exc, "headers", None))
-
-    def _id_out_of_range(request: Request, limit: int) -> JSONResponse | None:
-        # an integer id beyond the store's range cannot exist: answer like an unknown id
-        big = [k for k, v in request.path_params.items()
-               if str(v).lstrip("-").isdigit() and abs(int(v)) > limit]
-        if not big:
-            return None
-        return JSONResponse(status_code=404, content={"detail": {
-            "message": f"no such {big[0]}: {request.path_params.get(big[0], '')} is out of range",
-            "field": big[0]}})
-
-    @app.exception_handler(OverflowError)
-    async def _overflow(request: Request, exc: OverflowError):
-        # SQLite: beyond 64 bits
-        return _id_out_of_range(request, 2**63 - 1) or JSONResponse(status_code=404, content={
-            "detail": {"message": "no such id: out of range", "field": None}})
-
-    from sqlalchemy.exc import DataError
-
-    @app.exception_handler(DataError)
-    async def _data_error(request: Request, exc: DataError):
-        # PostgreSQL: an id beyond its 32-bit integer columns, or a value it cannot hold
-        return _id_out_of_range(request, 2**31 - 1) or JSONResponse(status_code=422, content={
-            "detail": {"message": "a value the database cannot store "
-                                  f"({str(exc.orig).splitlines()[0][:200]}); correct it and retry",
-                       "field": None}})
-
-    @app.exception_handler(UnicodeEncodeError)
-    async def _unencodable_text(request: Request, exc: UnicodeEncodeError):
-        # a lone surrogate that reached storage or an answer by a way textcheck does not watch,
-        # or a text that a header (Latin-1) cannot carry
-        bad = exc.object[exc.start:exc.end] if isinstance(exc.object, str) else ""
-        if bad and all("\ud800" <= c <= "\udfff" for c in bad):
-            message = ("a text holds a character that cannot be stored (a lone UTF-16 surrogate such "
-                       "as \\ud800); send valid Unicode text")
-        else:
-            message = (f"the text {bad!r} cannot be written as {exc.encoding} (where it was to go, e.g. "
-                       "a header of the answer); use other characters")
-        return JSONResponse(status_code=422, content={"detail": {"message": message, "field": "body"}})
-
-    @app.exception_handler(ChaincalError)
-    async def _core_error(request: Request, exc: ChaincalError):
-        e = from_core(exc)
-        return JSONResponse(status_code=e.status_code, content={"detail": e.detail()})
-
-    from .routers import bundles, catalog, images, jobs, results, sessions
-
-    for r in (bundles.router, sessions.router, images.router, jobs.router, results.router,
-              catalog.router):
+    for r in ROUTERS:
         app.include_router(r, prefix="/api")
-    from .routers import downloads, guidance, planner, studies, viewer  # results, planner, guidance
-
-    for r in (downloads.router, studies.router, viewer.router, planner.router, guidance.router):
-        app.include_router(r, prefix="/api")
-
-    from .routers import users  # accounts, tokens, login, audit trail
-
-    app.include_router(users.router, prefix="/api")
-    from .routers import calibration  # camera calibration from plate images, printable boards
-
-    app.include_router(calibration.router, prefix="/api")
 
     @app.api_route("/api/{path:path}", methods=["GET", "POST", "PUT", "PATCH", "DELETE"],
                    include_in_schema=False)
@@ -330,7 +339,6 @@ def create_app(settings: Settings | None = None, *, workers: int | None = None,
     app.add_middleware(BodyLimitMiddleware, limit=settings.max_upload_bytes,
                        timeout=settings.request_timeout_seconds)
     app.add_middleware(auth.AuthGate)  # credentials before any body is read
-    from . import security
 
     security.install(app, tuple(o.strip() for o in settings.allowed_origins.split(",") if o.strip()))
     return app
@@ -354,7 +362,6 @@ def _mount_front_end(app: FastAPI, static: Path) -> None:
     async def _swagger_ui():
         if (static / "swagger" / "swagger-ui-bundle.js").is_file():
             return HTMLResponse(SWAGGER_PAGE, headers={"Cache-Control": "no-cache"})
-        from fastapi.openapi.docs import get_swagger_ui_html
 
         return get_swagger_ui_html(openapi_url="/openapi.json", title="chaincal API")
 

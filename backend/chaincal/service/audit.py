@@ -22,7 +22,9 @@ from sqlalchemy import or_, select
 
 from . import audit_words
 from . import models as m
+from .auth import route_template
 from .db import Database
+from .store import load_session
 from .textcheck import parsed_as_json
 
 log = logging.getLogger("chaincal.audit")
@@ -124,7 +126,6 @@ class AuditMiddleware:
     @staticmethod
     def _write(scope, principal, status: int, body: bytes, held: list[dict]) -> None:
         dbm: Database = scope["app"].state.dbm
-        from .auth import route_template
 
         route = route_template(scope)
         params = scope.get("path_params") or {}
@@ -173,7 +174,6 @@ class AuditMiddleware:
 
 def session_trail(dbm: Database, session_id: int) -> list[dict]:
     """Every recorded change of a session, oldest first, with jobs, results and the sign-off."""
-    from .store import load_session
 
     out: list[dict] = []
     with dbm.read() as db:

@@ -40,6 +40,7 @@ from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
 from fastapi import HTTPException, WebSocketException
 from sqlalchemy import func, select, update
+from starlette.concurrency import run_in_threadpool
 from starlette.requests import HTTPConnection
 
 from . import models as m
@@ -566,7 +567,6 @@ class AuthGate:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http" or not scope.get("path", "").startswith("/api/"):
             return await self.app(scope, receive, send)
-        from starlette.concurrency import run_in_threadpool
 
         conn = HTTPConnection(scope)
         try:

@@ -8,11 +8,13 @@ commands run as ``python -m chaincal.service ...``.
 
 from __future__ import annotations
 
+import functools
 import logging
 import signal
 import threading
 from pathlib import Path
 
+from ..errors import ChaincalError
 from .settings import DATA_HELP, Settings, settings_from_args
 
 
@@ -24,14 +26,12 @@ def _settings(args) -> Settings:
 def database_errors(fn):
     """Run a command, turning a database that cannot be reached (SQLAlchemy
     ``OperationalError``, e.g. PostgreSQL down) into one line, exit 2, instead of a traceback."""
-    import functools
 
     @functools.wraps(fn)
     def wrapper(args):
-        from sqlalchemy.exc import OperationalError
+        from sqlalchemy.exc import OperationalError  # deferred: the service commands' --help loads no FastAPI/uvicorn
 
-        from ..errors import ChaincalError
-        from .db import unreachable_message
+        from .db import unreachable_message  # deferred: the service commands' --help loads no FastAPI/uvicorn
 
         try:
             return fn(args)
@@ -42,15 +42,15 @@ def database_errors(fn):
 
 def cmd_serve(args) -> int:
     """Start the HTTP service (migrations, worker threads, optional demo data)."""
-    import uvicorn
+    import uvicorn  # deferred: the service commands' --help loads no FastAPI/uvicorn
 
-    from .app import create_app
-    from .db import Database, migrate
-    from .demo import fill_demo
+    from .app import create_app  # deferred: the service commands' --help loads no FastAPI/uvicorn
+    from .db import Database, migrate  # deferred: the service commands' --help loads no FastAPI/uvicorn
+    from .demo import fill_demo  # deferred: the service commands' --help loads no FastAPI/uvicorn
 
-    from .httpproto import protocol_class
-    from .locks import ensure_writable, running_lock
-    from .maintenance import refuse_open_network
+    from .httpproto import protocol_class  # deferred: the service commands' --help loads no FastAPI/uvicorn
+    from .locks import ensure_writable, running_lock  # deferred: the service commands' --help loads no FastAPI/uvicorn
+    from .maintenance import refuse_open_network  # deferred: the service commands' --help loads no FastAPI/uvicorn
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("alembic.runtime.plugins").setLevel(logging.WARNING)
@@ -81,12 +81,12 @@ def cmd_serve(args) -> int:
 
 def cmd_worker(args) -> int:
     """Run pipeline jobs from the store until interrupted (SIGINT/SIGTERM)."""
-    from .db import Database, display_url, migrate
-    from .jobs import WorkerPool, recover_jobs
+    from .db import Database, display_url, migrate  # deferred: the service commands' --help loads no FastAPI/uvicorn
+    from .jobs import WorkerPool, recover_jobs  # deferred: the service commands' --help loads no FastAPI/uvicorn
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    from .locks import ensure_writable, running_lock
-    from .maintenance import require_store
+    from .locks import ensure_writable, running_lock  # deferred: the service commands' --help loads no FastAPI/uvicorn
+    from .maintenance import require_store  # deferred: the service commands' --help loads no FastAPI/uvicorn
 
     settings = _settings(args)
     require_store(settings, args.data, hint="; start the server (chaincal serve) on it first")
@@ -119,8 +119,8 @@ def cmd_worker(args) -> int:
 
 def cmd_migrate(args) -> int:
     """Upgrade (or downgrade) the store's schema (and fill the summary columns at head)."""
-    from . import store  # noqa: F401 - registers the filling of the summary columns
-    from .db import current_revision, display_url, downgrade, migrate
+    from . import store  # noqa: F401 - registers the filling of the summary columns  # deferred: registers the summary-column filling before migrating; --help loads no store
+    from .db import current_revision, display_url, downgrade, migrate  # deferred: the service commands' --help loads no FastAPI/uvicorn
 
     settings = _settings(args)
     if args.revision.startswith("-") or (args.down and args.revision != "head"):
@@ -157,7 +157,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--down", action="store_true", help="downgrade to the given revision")
     p.set_defaults(func=database_errors(cmd_migrate))
 
-    from .maintenance import add_commands as add_maintenance_commands
+    from .maintenance import add_commands as add_maintenance_commands  # deferred: the maintenance commands register only when the command line is built
 
     before = set(subparsers.choices)
     add_maintenance_commands(subparsers)  # user, token, backup, restore, check, export-all
@@ -168,6 +168,6 @@ def add_commands(subparsers) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m chaincal.service``: the same commands and error handling as ``chaincal``."""
-    from ..cli import main as chaincal_main
+    from ..cli import main as chaincal_main  # deferred: the service entry point loads the whole command line only when run
 
     return chaincal_main(argv)

@@ -19,6 +19,7 @@ import contextlib
 import fcntl
 import os
 import shutil
+import sqlite3
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -84,7 +85,6 @@ class Database:
         self.backend = backend_name(url)
         self.is_sqlite = self.backend == "sqlite"
         if self.is_sqlite and read_only:
-            import sqlite3
 
             self._read_view = SqliteReadView(Path(make_url(url).database))  # sees the WAL too
             uri = self._read_view.uri
@@ -134,7 +134,7 @@ class Database:
 
 def alembic_config(url: str):
     """Alembic configuration for ``url`` with the project's ``migrations/`` folder."""
-    from alembic.config import Config
+    from alembic.config import Config  # deferred: alembic (~0.3 s) loads only to migrate or read the revision
 
     cfg = Config()
     cfg.set_main_option("script_location", str(MIGRATIONS_DIR))
@@ -183,7 +183,7 @@ def after_migrate(fn: Callable[["Database"], object]) -> None:
 def migrate(settings: Settings, revision: str = "head") -> None:
     """Upgrade the database to ``revision`` (default: head), then, at head, fill what the
     registered :func:`after_migrate` functions fill."""
-    from alembic import command
+    from alembic import command  # deferred: alembic (~0.3 s) loads only to migrate or read the revision
 
     with _migration_lock(settings):
         command.upgrade(alembic_config(settings.url), revision)
@@ -198,7 +198,7 @@ def migrate(settings: Settings, revision: str = "head") -> None:
 
 def downgrade(settings: Settings, revision: str) -> None:
     """Downgrade the database to ``revision`` (e.g. ``"-1"``)."""
-    from alembic import command
+    from alembic import command  # deferred: alembic (~0.3 s) loads only to migrate or read the revision
 
     with _migration_lock(settings):
         command.downgrade(alembic_config(settings.url), revision)
@@ -206,8 +206,7 @@ def downgrade(settings: Settings, revision: str) -> None:
 
 def current_revision(settings: Settings) -> str | None:
     """The revision the database is at (None when empty)."""
-    from alembic.runtime.migration import MigrationContext
-    from sqlalchemy.engine import make_url
+    from alembic.runtime.migration import MigrationContext  # deferred: alembic (~0.3 s) loads only to migrate or read the revision
 
     url = make_url(settings.url)
     if url.get_backend_name() == "sqlite" and url.database and not Path(url.database).exists():

@@ -12,10 +12,13 @@ from sqlalchemy import func, select
 
 from ..bundle import load_bundle
 from ..errors import ChaincalError
+from ..pipeline import run_pipeline
+from ..simulate import simulate_scene
 from . import models as m
+from . import schemas as s
 from .db import Database
 from .jobs import WorkerPool, enqueue_run
-from .store import import_bundle
+from .store import create_study, import_bundle
 
 log = logging.getLogger("chaincal.demo")
 
@@ -32,7 +35,6 @@ def _unfit(folder: Path) -> tuple[bool, str | None]:
     a few corners, for some seeds: the demo takes a seed whose result passes every check, so
     the first sessions an operator opens show a clean calibration.
     """
-    from ..pipeline import run_pipeline
 
     try:
         lb = load_bundle(folder)
@@ -46,7 +48,6 @@ def _unfit(folder: Path) -> tuple[bool, str | None]:
 def _pick_bundle(root: Path, scene: str, first_seed: int, used: set, echo, sim: dict) -> tuple[int, Path]:
     """The first of 8 seeds from ``first_seed`` whose bundle passes every check (see ``_unfit``);
     failing that, the first one that computes, with its warnings."""
-    from ..simulate import simulate_scene
 
     spare = None
     for seed in range(first_seed, first_seed + 8):
@@ -106,8 +107,6 @@ def fill_demo(dbm: Database, scale: float = 0.25, captures: int = 3, shots: int 
 
 
 def _demo_study(dbm: Database, ids: list[int], scenes: list[str], echo) -> None:
-    from . import schemas as s
-    from .store import create_study
 
     groups = [s.StudyGroupIn(name=f"Scene {sc}", evaluation_session_id=ids[0] if shots_ok else None,
                              members=[s.StudyMemberIn(session_id=i) for i, x in zip(ids, scenes) if x == sc])

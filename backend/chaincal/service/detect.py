@@ -11,13 +11,14 @@ from __future__ import annotations
 import numpy as np
 from sqlalchemy import select
 
+from ..bundle import CameraSpec, decode_image
 from ..errors import ChaincalError
-from ..targets import PlateSpec, detect_plates, estimate_pose
-from ..bundle import CameraSpec
+from ..targets import PlateDetection, PlateSpec, detect_plates, estimate_pose
 from . import models as m
 from . import schemas as s
 from .db import Database
-from .images import decode
+from .images import decode, decoded_cache
+from .store import load_session, object_plates, session_cameras
 
 
 def _load_blob(dbm: Database, image_id: int):
@@ -27,7 +28,7 @@ def _load_blob(dbm: Database, image_id: int):
     return load
 
 
-def _out(d: m.Detection, plate_key: str, spec: PlateSpec) -> s.DetectionOut:
+def detection_out(d: m.Detection, plate_key: str, spec: PlateSpec) -> s.DetectionOut:
     return s.DetectionOut(plate=plate_key, n_corners=d.n_corners, n_corners_total=spec.n_corners,
                           marker_ids=d.marker_ids, corner_ids=d.corner_ids,
                           corners_px=[tuple(c) for c in d.corners_px], rms_px=d.rms_px,
@@ -64,8 +65,6 @@ def stored_detections(dbm: Database, session_id: int, bundle, image_map: dict[st
     -------
     dict image name -> {plate name -> PlateDetection} (the run's detection cache).
     """
-    from ..targets import PlateDetection
-    from .store import load_session, object_plates, session_cameras
 
     cam_of = bundle.image_cameras()
     with dbm.read() as db:
@@ -116,8 +115,6 @@ def image_decoder(dbm: Database, image_map: dict[str, int]):
 def cached_pixels(key: str | None, load, name: str) -> np.ndarray:
     """Pixels from the upload cache by SHA-256 ``key``, else decoded (and cached); an image that
     does not decode raises :class:`chaincal.errors.ImageError` naming ``name``."""
-    from ..bundle import decode_image
-    from .images import decoded_cache
 
     pixels = decoded_cache.get(key) if key else None
     if pixels is None:
@@ -141,7 +138,6 @@ def store_run_detections(dbm: Database, session_id: int, bundle, found: dict, im
     -------
     Number of rows added.
     """
-    from .store import load_session, object_plates, session_cameras
 
     cam_of = bundle.image_cameras()
     with dbm.read() as db:
@@ -205,7 +201,7 @@ def detect_image(dbm: Database, img: m.Image, cam: m.Camera, camera_key: str,
     for k, p in plates.items():
         d = stored.get(p.id)
         if d is not None and d.n_corners > 0:
-            dets.append(_out(d, k, specs[k]))
+            dets.append(detection_out(d, k, specs[k]))
     ok = {d.plate for d in dets if d.pose_ok}
     return s.ImageDetections(image_id=img.id, camera=camera_key, expected=list(expected),
                              found=[k for k in expected if k in ok],

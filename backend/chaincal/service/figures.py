@@ -10,6 +10,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
+from ..conventions import pose_convention
+from ..exports import solution_info
+
 #: version of the stored figures; a stored row of another version is computed again when read
 FIGURES_VERSION = 1
 
@@ -30,10 +35,7 @@ def figures_of(doc: Any) -> dict | None:
         ``n_checks_failed``, ``n_checks_warned`` and ``worst_check`` (the first failing check,
         else the first warning, else None); ``version`` (:data:`FIGURES_VERSION`).
     """
-    import numpy as np
 
-    from ..conventions import pose_convention
-    from ..exports import solution_info
 
     try:
         H = np.asarray(doc["H_ccs_rcs"], float)

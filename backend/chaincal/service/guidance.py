@@ -9,10 +9,14 @@ kept per (result, target) so that a wizard polling after each upload does not re
 
 from __future__ import annotations
 
+import json
 import threading
 from collections import OrderedDict
 
+from sqlalchemy import select
+
 from .. import guidance as core
+from ..report_guidance import sigma_history
 from . import models as m
 from .db import Database
 from .errors import Conflict
@@ -108,11 +112,8 @@ def next_best(dbm: Database, session_id: int, limit: int = 10) -> dict:
 def report_guidance(dbm: Database, session_id: int, up_to_result: int) -> dict:
     """``{"history", "target"}`` for the calibration report: the sigma of every result of the
     session up to ``up_to_result`` (oldest first) and the session's effective target."""
-    import json
 
-    from sqlalchemy import select
 
-    from ..report_guidance import sigma_history
 
     with dbm.read() as db:
         sess = load_session(db, session_id)

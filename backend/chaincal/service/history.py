@@ -20,6 +20,7 @@ import threading
 from collections import OrderedDict
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -85,7 +86,6 @@ def _chosen_results(db: Session, session_ids: list[int]) -> dict[int, tuple[m.Re
 
 def robot_history(db: Session, robot_id: int) -> s.RobotHistory:
     """The calibrations of the robot of ``robot_id`` over time, with their drift (module doc)."""
-    from scipy.spatial.transform import Rotation
 
     robot = get_or_404(db, m.Robot, robot_id, "robot_id", "robot")
     ids = same_robot_ids(db, robot)

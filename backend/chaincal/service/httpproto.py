@@ -16,7 +16,7 @@ def protocol_class(header_timeout: float):
     request head does not arrive within ``header_timeout`` seconds; None when httptools (the
     parser of ``uvicorn[standard]``) is missing, leaving uvicorn's default."""
     try:
-        from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+        from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol  # deferred: httptools is optional in uvicorn: without it the default protocol stays
     except ImportError:  # pragma: no cover - uvicorn[standard] is a dependency
         return None
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from .errors import Invalid, PayloadTooLarge, ServiceError, UnsupportedMedia
 from .imageheader import check_image_limits, read_header
+from .settings import Settings
 
 ACCEPTED = "PNG, JPEG, TIFF or BMP (8 or 16 bit, grey or colour)"
 EXTENSIONS = {"png": "png", "jpeg": "jpg", "tiff": "tif", "bmp": "bmp"}
@@ -50,7 +51,6 @@ def _looks_truncated(fmt: str, data: bytes) -> bool:
 
 
 def _limits() -> tuple[int, int]:
-    from .settings import Settings
 
     st = Settings()
     return st.max_image_pixels, st.max_image_bytes

@@ -35,11 +35,14 @@ from sqlalchemy import or_, select, update
 
 from ..bundle import ImageSource, parse_session, sha256
 from ..errors import ChaincalError
+from ..pipeline import DetectionCache, run_pipeline
 from . import models as m
 from . import schemas as s
 from .db import Database
+from .detect import image_decoder, store_run_detections, stored_detections
 from .errors import Conflict
 from .store import add_result, bundle_of, is_finalised, load_session
+from .store.staleness import inputs_digest, normalised
 
 log = logging.getLogger("chaincal.jobs")
 
@@ -114,7 +117,6 @@ def enqueue_run(dbm: Database, session_id: int) -> tuple[m.Job, bool]:
 
 def _digest(raw: bytes, doc: dict) -> str:
     """The inputs digest of a result: its session as validated and its images' SHA-256."""
-    from .store.staleness import inputs_digest, normalised
 
     images = (doc.get("inputs") or {}).get("images") or {}
     return inputs_digest(normalised(raw), {k: v for k, v in images.items() if isinstance(v, str)})
@@ -211,9 +213,7 @@ class _Heartbeat(threading.Thread):
 
 def run_job(dbm: Database, job_id: int, wid: str, attempt: int) -> None:
     """Execute one claimed job: decode each image once, run the pipeline, store the result."""
-    from ..pipeline import DetectionCache, run_pipeline
 
-    from .detect import image_decoder, store_run_detections, stored_detections
 
     with dbm.read() as db:
         job = db.get(m.Job, job_id)

@@ -4,7 +4,7 @@ history, studies' pickers).
 One ``SELECT`` gives each session with its robot, finalisation, latest job and latest result
 (correlated ``max(id)`` subqueries on indexed columns), the counts of chain links, captures and
 shots, the stored figures of the latest result (``results.figures``) and the state, a ``CASE``
-over those in the order :func:`chaincal.service.views.session_summary` decides it. Filters
+over those in the order :func:`chaincal.service.presenters.session_summary` decides it. Filters
 (robot, state, creation time) and paging (``before_id`` keyset and ``offset``) are SQL clauses,
 so a deep page costs what the first one does on SQLite and PostgreSQL alike.
 

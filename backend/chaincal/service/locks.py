@@ -14,12 +14,12 @@ import os
 import tempfile
 from pathlib import Path
 
-from ..errors import ChaincalError
+from ..errors import CommandError
 from .settings import Settings
 
 
-class MaintenanceError(ChaincalError):
-    """A maintenance command that cannot proceed (the CLI prints it and exits 2)."""
+class MaintenanceError(CommandError):
+    """A serving or maintenance command that cannot proceed (the CLI prints it and exits 2)."""
 
 
 def ensure_writable(settings: Settings, min_free_bytes: int = 50 * 1024**2) -> Path:

@@ -16,19 +16,26 @@ and the checks that a data directory can be written.
 
 from __future__ import annotations
 
+import functools
+import getpass
 import hashlib
 import json
 import os
 import re
+import sys
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
-from sqlalchemy import text
+from sqlalchemy import func, select, text
+from sqlalchemy.exc import SQLAlchemyError
+from sqlalchemy.orm import undefer
 
+from . import models as m
 from .backup import backup, restore, sqlite_path  # noqa: F401
+from .db import Database, backend_name, migrate
+from .errors import ServiceError
 from .locks import MaintenanceError, ensure_writable, running_lock  # noqa: F401
-from .db import Database, backend_name
 from .settings import DATA_HELP, Settings, data_dir_source, settings_from_args
 
 
@@ -134,11 +141,8 @@ def export_all(dbm: Database, dest: Path, chunk: int = 50) -> list[Path]:
 
     Sessions are read ``chunk`` at a time: their rows and result documents in a dozen queries per
     chunk (not per session); each image is then read from the store as its zip is written."""
-    from sqlalchemy import select
-    from sqlalchemy.orm import undefer
 
-    from . import models as m
-    from . import store
+    from . import store  # deferred: the maintenance commands' --help loads no FastAPI (store, auth, audit)
 
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
@@ -216,7 +220,6 @@ def require_store(settings: Settings, data: str | None = None, *, hint: str = ""
 
 def _open(args, write: bool = True, *, create: bool = False) -> Database:
     """The store of ``args`` (migrated); it must exist unless ``create``."""
-    from .db import migrate
 
     settings = _settings(args)
     if not create:
@@ -228,8 +231,6 @@ def _open(args, write: bool = True, *, create: bool = False) -> Database:
 
 
 def _read_password(args) -> str:
-    import getpass
-    import sys
 
     if getattr(args, "password_stdin", False):
         pw = sys.stdin.readline().rstrip("\r\n")
@@ -244,9 +245,7 @@ def _read_password(args) -> str:
 
 def _service_errors(fn):
     """Run a command, turning service refusals into one-line CLI errors (exit 2)."""
-    import functools
 
-    from .errors import ServiceError
 
     @functools.wraps(fn)
     def wrapper(args):
@@ -259,10 +258,8 @@ def _service_errors(fn):
 
 @_service_errors
 def cmd_user(args) -> int:
-    from sqlalchemy import select
 
-    from . import auth, audit
-    from . import models as m
+    from . import auth, audit  # deferred: the maintenance commands' --help loads no FastAPI (store, auth, audit)
 
     settings = _settings(args)
     new_store = (args.action == "add" and backend_name(settings.url) == "sqlite"
@@ -310,10 +307,8 @@ def cmd_user(args) -> int:
 
 @_service_errors
 def cmd_token(args) -> int:
-    from sqlalchemy import select
 
-    from . import auth, audit
-    from . import models as m
+    from . import auth, audit  # deferred: the maintenance commands' --help loads no FastAPI (store, auth, audit)
 
     dbm = _open(args, write=args.action != "list")
     try:
@@ -322,7 +317,6 @@ def cmd_token(args) -> int:
             t, secret = auth.issue_token(dbm, args.name, args.role, actor)
             audit.record(dbm, actor=actor, via="cli", action=f"token issue {t.id} {t.name} ({t.role})")
             print(secret)
-            import sys
 
             print(f"chaincal: token {t.id} {t.name!r} ({t.role}); send it as "
                   "'Authorization: Bearer <token>'; it is shown only now", file=sys.stderr)
@@ -400,7 +394,6 @@ def cmd_restore(args) -> int:
         require_store(settings, args.data,
                       hint="; to restore into a new store there, add --new")
     live, old = restore(settings, Path(args.src))
-    from .db import migrate
 
     migrate(settings)
     print(f"chaincal: {live} restored from {args.src}" + (f"; the replaced store is kept as {old}" if old else ""))
@@ -408,7 +401,6 @@ def cmd_restore(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from sqlalchemy.exc import SQLAlchemyError
 
     settings = _settings(args)
     sqlite = settings.url.startswith("sqlite")
@@ -435,9 +427,7 @@ def cmd_check(args) -> int:
 
 def cmd_jobs(args) -> int:
     """The newest jobs with their state, and why each failed one failed (read-only)."""
-    from sqlalchemy import select
 
-    from . import models as m
 
     settings = _settings(args)
     require_store(settings, args.data)
@@ -535,10 +525,8 @@ def _needs_name(fn, role_for: tuple[str, ...] = ()):
 
 def refuse_open_network(settings: Settings, host: str) -> None:
     """``chaincal serve`` on a non-loopback address needs an active admin account (exit 2)."""
-    from sqlalchemy import func, select
 
-    from . import models as m
-    from .auth import is_loopback_host
+    from .auth import is_loopback_host  # deferred: the maintenance commands' --help loads no FastAPI (store, auth, audit)
 
     if is_loopback_host(host) and host not in ("testclient", "testserver"):
         return

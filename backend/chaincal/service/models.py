@@ -28,6 +28,8 @@ from sqlalchemy import (JSON, Boolean, CheckConstraint, DateTime, Float, Foreign
 from sqlalchemy import inspect as sa_inspect
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, deferred, mapped_column, relationship
 
+from .errors import Invalid
+
 
 def utcnow() -> datetime:
     """Current time, naive UTC (what the store keeps)."""
@@ -559,7 +561,6 @@ def _refuse_long_text(session, flush_context, instances) -> None:
     the declared lengths here gives one rule for both stores, whichever way the text came in (a
     request body, an imported session.json, the CLI).
     """
-    from .errors import Invalid
 
     for obj in list(session.new) + list(session.dirty):
         mapper = sa_inspect(obj).mapper

@@ -14,6 +14,7 @@ import re
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import OperationalError
 
 
 log = logging.getLogger("chaincal.security")
@@ -185,7 +186,6 @@ def _storage_problem(exc: BaseException) -> str | None:
 
 def install(app: FastAPI, allowed_origins: tuple[str, ...] = ()) -> None:
     """Add the security middleware (outermost) and the 503 handlers for storage failures."""
-    from sqlalchemy.exc import OperationalError
 
     async def _storage_error(request: Request, exc: Exception):
         msg = storage_problem(exc)

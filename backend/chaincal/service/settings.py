@@ -33,8 +33,10 @@ import ipaddress
 import os
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from ..errors import ChaincalError
 
 
 def default_data_dir() -> Path:
@@ -125,9 +127,7 @@ def data_dir_source(data: str | None = None) -> str:
 def settings_from_args(args) -> Settings:
     """Settings from the environment, with ``args.data`` (``--data DIR``) overriding the data
     directory; a bad value raises :class:`chaincal.errors.ChaincalError` naming the variable."""
-    from pydantic import ValidationError
 
-    from ..errors import ChaincalError
 
     kw = {}
     if getattr(args, "data", None):

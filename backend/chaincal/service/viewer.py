@@ -29,6 +29,7 @@ from __future__ import annotations
 import hmac
 import http
 import logging
+import math
 import os
 import secrets
 import threading
@@ -37,6 +38,7 @@ from dataclasses import dataclass, field
 
 from sqlalchemy import func, select
 
+from ..scene3d import build_scene, scene_view
 from . import models as m
 from .db import Database
 from .errors import ServiceError
@@ -58,7 +60,7 @@ def _require_key_on_viser_servers() -> None:
     and a ``process_request`` that serves its client files. That call is wrapped (once) so the key
     is checked first and viser's own ``process_request`` runs after it.
     """
-    import websockets.asyncio.server as ws_server
+    import websockets.asyncio.server as ws_server  # deferred: websockets only when a 3D viewer starts
 
     orig = ws_server.serve
     if getattr(orig, "_chaincal_keyed", False):
@@ -161,7 +163,7 @@ class ViewerPool:
             entry.touch()
         with entry.lock:
             if entry.server is None:
-                import viser
+                import viser  # deferred: viser (~1 s) only when a 3D viewer starts
 
                 _require_key_on_viser_servers()
                 entry.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
@@ -205,7 +207,6 @@ class ViewerPool:
 
     def _fill(self, entry: ViewerEntry, result_id: int | None) -> None:
         """(Re)build the scene of an entry (its lock held)."""
-        from ..scene3d import build_scene
 
         scene = entry.server.scene
         try:
@@ -236,9 +237,7 @@ class ViewerPool:
     def _frame_camera(entry: ViewerEntry, ctx) -> None:
         """Point the initial camera of new clients at the plates and cameras, as the exported
         page (:func:`chaincal.scene3d.scene_view`; the labels are laid out for that view)."""
-        import math
 
-        from ..scene3d import scene_view
 
         try:
             view = scene_view(ctx.bundle, ctx.document)

@@ -43,15 +43,15 @@ and :mod:`.readings` (random streams, instrument readings, shared state).
 from __future__ import annotations
 
 from ..geometry import Rz_deg
-from .cameras import (MAX_PRINT_ERROR, NEST_OFFSET_MM, PIXEL_SIGMA, YAW_SIGMA_DEG, _look_at, _plate_pose,
-                      _scaled_camera, _wrap_deg, aux_camera, plate_specs, print_scales, robot_camera,
+from .cameras import (MAX_PRINT_ERROR, NEST_OFFSET_MM, PIXEL_SIGMA, YAW_SIGMA_DEG, look_at, plate_pose,
+                      scaled_camera, wrap_deg, aux_camera, plate_specs, print_scales, robot_camera,
                       scaled_spec, tracker_sigma_mm)
-from .layout import (_base_robot_pose, _centre, _layout, _nest_camera, _robot_mount, _robot_pose_w,
-                     _sample_chain_camera)
+from .layout import (base_robot_pose, plate_centre, plate_layout, nest_camera, robot_mount, robot_pose_w,
+                     sample_chain_camera)
 from .render import IMAGE_BLUR_SIGMA, IMAGE_NOISE_SIGMA, ScenePlate, render_view
-from .readings import _l
+from .readings import as_list
 from .scene import BUNDLE_FORMAT, simulate_scene
-from .visibility import _in_image, _occluded, _plate_ok, _plate_points, _r_max, _view_angle_deg
+from .visibility import in_image, occluded, plate_ok, plate_points, r_max, view_angle_deg
 
 __all__ = [
     "simulate_scene",
@@ -67,8 +67,8 @@ __all__ = [
 
 # names other modules use as ``simulate.<name>`` (planner) or import directly; see __all__ for
 # the public ones
-_REEXPORTED = (Rz_deg, MAX_PRINT_ERROR, PIXEL_SIGMA, YAW_SIGMA_DEG, _look_at, _plate_pose,
-               _scaled_camera, _wrap_deg, scaled_spec, _base_robot_pose, _centre, _layout,
-               _nest_camera, _robot_mount, _robot_pose_w, _sample_chain_camera, IMAGE_BLUR_SIGMA,
-               IMAGE_NOISE_SIGMA, BUNDLE_FORMAT, _l, _in_image, _occluded, _plate_ok,
-               _plate_points, _r_max, _view_angle_deg)
+_REEXPORTED = (Rz_deg, MAX_PRINT_ERROR, PIXEL_SIGMA, YAW_SIGMA_DEG, look_at, plate_pose,
+               scaled_camera, wrap_deg, scaled_spec, base_robot_pose, plate_centre, plate_layout,
+               nest_camera, robot_mount, robot_pose_w, sample_chain_camera, IMAGE_BLUR_SIGMA,
+               IMAGE_NOISE_SIGMA, BUNDLE_FORMAT, as_list, in_image, occluded, plate_ok,
+               plate_points, r_max, view_angle_deg)

@@ -37,7 +37,7 @@ from ..geometry import Rz_deg, inv_H, make_H, transform_points
 from ..targets import PlateSpec
 from .cameras import PIXEL_SIGMA, YAW_SIGMA_DEG, tracker_sigma_mm
 from .render import ScenePlate, new_scene, render_view
-from .visibility import _in_image, plate_detectable
+from .visibility import in_image, plate_detectable
 
 REF_MARGIN_MM, PLATE_MARGIN_MM = 32.0, 20.0  # the white borders of the scenes' plates (layout)
 NEST_RANGES = (15.0, 60.0)  # view angles of the simulator's nest stereo images [deg]
@@ -120,13 +120,13 @@ def _scene_view(session: dict, truth: dict, view: dict):
             raise ValueError(f"plate {n} would not be seen whole and decodable from this view")
     if kind == "nest_stereo":
         surf = transform_points(plates[0].H_w_p, _nest_surface(truth))
-        if not _in_image(cam, transform_points(inv_H(H_w_cam), surf)):
+        if not in_image(cam, transform_points(inv_H(H_w_cam), surf)):
             raise ValueError("the nests would not all be in the image from this view")
     if kind == "shot":
         if "reference_point_tcs" not in truth or not session.get("evaluation"):
             raise ValueError("view.kind 'shot': the bundle has no evaluation (simulate it with --shots N)")
         p_c = transform_points(inv_H(H_w_cam), np.array(truth["reference_point_tcs"], float))
-        if not (SHOT_DEPTH_MM[0] < p_c[0, 2] < SHOT_DEPTH_MM[1] and _in_image(cam, p_c, 0.05)):
+        if not (SHOT_DEPTH_MM[0] < p_c[0, 2] < SHOT_DEPTH_MM[1] and in_image(cam, p_c, 0.05)):
             raise ValueError(f"the reference point would not be in the image {SHOT_DEPTH_MM[0]:.0f}-"
                              f"{SHOT_DEPTH_MM[1]:.0f} mm away from this robot pose")
     return cam_name, cam, H_w_cam, targets, plates, H_tcs_rcs

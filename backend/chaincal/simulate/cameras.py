@@ -1,8 +1,8 @@
 """Cameras, plates and tracker noise of the synthetic scenes.
 
 Camera models of the robot and the auxiliary camera, the plates of Scene A and B and their print
-scale factors, the laser tracker's noise model and small pose helpers (``_look_at``,
-``_plate_pose``). Frames and units as in :mod:`chaincal.simulate`.
+scale factors, the laser tracker's noise model and small pose helpers (``look_at``,
+``plate_pose``). Frames and units as in :mod:`chaincal.simulate`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ YAW_SIGMA_DEG = 0.01
 PIXEL_SIGMA = 0.3
 
 
-def _scaled_camera(width: int, height: int, f_px: float, dist, scale: float,
+def scaled_camera(width: int, height: int, f_px: float, dist, scale: float,
                    dc: tuple[float, float]) -> CameraModel:
     W = int(round(width * scale))
     H = int(round(height * scale))
@@ -33,13 +33,13 @@ def _scaled_camera(width: int, height: int, f_px: float, dist, scale: float,
 
 def robot_camera(scale: float = 1.0) -> CameraModel:
     """Robot camera: IDS 5328 x 4608 px, 2.74 um pixels, 12 mm lens, modest distortion."""
-    return _scaled_camera(5328, 4608, 12.0 / 0.00274, [-0.08, 0.10, 4e-4, -3e-4, -0.02], scale,
+    return scaled_camera(5328, 4608, 12.0 / 0.00274, [-0.08, 0.10, 4e-4, -3e-4, -0.02], scale,
                           (6.3, -4.1))
 
 
 def aux_camera(scale: float = 1.0) -> CameraModel:
     """Auxiliary camera: IDS 5136 x 3856 px, 1.40 um pixels, 4.8 mm wide-angle lens."""
-    return _scaled_camera(5136, 3856, 4.8 / 0.0014, [-0.25, 0.08, 2e-4, -1e-4, -0.01], scale,
+    return scaled_camera(5136, 3856, 4.8 / 0.0014, [-0.25, 0.08, 2e-4, -1e-4, -0.01], scale,
                           (-8.7, 5.2))
 
 
@@ -132,12 +132,12 @@ def tracker_sigma_mm(distance_mm: float) -> float:
     return (0.015 + 0.006 * distance_mm / 1000.0) / 2.0
 
 
-def _wrap_deg(a: float) -> float:
+def wrap_deg(a: float) -> float:
     a = (a + 180.0) % 360.0 - 180.0
     return 180.0 if a == -180.0 else a
 
 
-def _look_at(eye: np.ndarray, target: np.ndarray, roll_deg: float = 0.0,
+def look_at(eye: np.ndarray, target: np.ndarray, roll_deg: float = 0.0,
              up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """H_w_cam (4, 4) of an OpenCV camera at ``eye`` looking at ``target`` (x right, y down)."""
     z = np.asarray(target, float) - np.asarray(eye, float)
@@ -150,7 +150,7 @@ def _look_at(eye: np.ndarray, target: np.ndarray, roll_deg: float = 0.0,
     return make_H(R, eye)
 
 
-def _plate_pose(spec: PlateSpec, centre_w, az_deg: float, el_deg: float,
+def plate_pose(spec: PlateSpec, centre_w, az_deg: float, el_deg: float,
                 roll_deg: float = 0.0) -> np.ndarray:
     """H_w_p (4, 4) of a plate whose printed face looks along azimuth/elevation, centred at centre_w.
 

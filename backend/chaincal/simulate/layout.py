@@ -7,12 +7,13 @@ import math
 import numpy as np
 
 from ..geometry import CameraModel, Rz_deg, inv_H, make_H, transform_points
-from .cameras import _look_at, _plate_pose, plate_specs
+from ..robot import tilt_rotation
+from .cameras import look_at, plate_pose, plate_specs
 from .render import ScenePlate
-from .visibility import _in_image, _plate_ok
+from .visibility import in_image, plate_ok
 
 
-def _layout(scene: str, rng: np.random.Generator) -> list[ScenePlate]:
+def plate_layout(scene: str, rng: np.random.Generator) -> list[ScenePlate]:
     """Plates in the scene frame W (floor z = 0, robot side at -y)."""
     specs = plate_specs(scene)
     names = list(specs)
@@ -43,7 +44,7 @@ def _layout(scene: str, rng: np.random.Generator) -> list[ScenePlate]:
         raise ValueError(f"unknown scene {scene!r}; use 'A' or 'B'")
     for k, name in enumerate(names):
         p = poses[k]
-        H = _plate_pose(specs[name], [xs[k], ys[k], p["z"]], p["az"], p["el"], p["roll"])
+        H = plate_pose(specs[name], [xs[k], ys[k], p["z"]], p["az"], p["el"], p["roll"])
         if k == 0:
             plates.append(ScenePlate(name, specs[name], H, 32.0, nests, float(u(0.9, 1.0))))
         else:
@@ -51,15 +52,15 @@ def _layout(scene: str, rng: np.random.Generator) -> list[ScenePlate]:
     return plates
 
 
-def _centre(plate: ScenePlate) -> np.ndarray:
+def plate_centre(plate: ScenePlate) -> np.ndarray:
     sx, sy = plate.spec.size_mm
     return transform_points(plate.H_w_p, [[sx / 2, sy / 2, 0]])[0]
 
 
-def _sample_chain_camera(cam: CameraModel, a: ScenePlate, b: ScenePlate, plates: list[ScenePlate],
+def sample_chain_camera(cam: CameraModel, a: ScenePlate, b: ScenePlate, plates: list[ScenePlate],
                          side: str, rng: np.random.Generator) -> np.ndarray:
     """H_w_acs (4, 4) of an auxiliary camera seeing plates a and b obliquely."""
-    ca, cb = _centre(a), _centre(b)
+    ca, cb = plate_centre(a), plate_centre(b)
     target0 = 0.5 * (ca + cb)
     for attempt in range(2000):
         widen = 1.0 + attempt / 400.0
@@ -76,18 +77,18 @@ def _sample_chain_camera(cam: CameraModel, a: ScenePlate, b: ScenePlate, plates:
         target = target0 + rng.normal(0, 30, 3)
         eye = target + dist * d
         # roll so that the pair lies along the image x axis (landscape)
-        H = _look_at(eye, target)
+        H = look_at(eye, target)
         ab_cam = inv_H(H)[:3, :3] @ (cb - ca)
         roll = math.degrees(math.atan2(ab_cam[1], ab_cam[0])) + rng.uniform(-6, 6)
         H = H @ make_H(Rz_deg(roll), np.zeros(3))
-        if _plate_ok(cam, H, a, plates) and _plate_ok(cam, H, b, plates):
+        if plate_ok(cam, H, a, plates) and plate_ok(cam, H, b, plates):
             return H
     raise RuntimeError(f"could not place an auxiliary camera for {a.name}-{b.name}")
 
 
-def _nest_camera(cam: CameraModel, p0: ScenePlate, k: int, plates: list[ScenePlate],
+def nest_camera(cam: CameraModel, p0: ScenePlate, k: int, plates: list[ScenePlate],
                  rng: np.random.Generator) -> np.ndarray:
-    c = _centre(p0)
+    c = plate_centre(p0)
     n = -p0.H_w_p[:3, 2]
     az0 = math.degrees(math.atan2(n[1], n[0]))
     for attempt in range(2000):
@@ -97,15 +98,15 @@ def _nest_camera(cam: CameraModel, p0: ScenePlate, k: int, plates: list[ScenePla
         d = np.array([math.cos(math.radians(el)) * math.cos(math.radians(az)),
                       math.cos(math.radians(el)) * math.sin(math.radians(az)),
                       math.sin(math.radians(el))])
-        H = _look_at(c + dist * d, c + rng.normal(0, 15, 3), rng.uniform(-8, 8))
+        H = look_at(c + dist * d, c + rng.normal(0, 15, 3), rng.uniform(-8, 8))
         pts = transform_points(p0.H_w_p, np.column_stack([p0.nests_mm, np.zeros(len(p0.nests_mm))]))
-        if (_plate_ok(cam, H, p0, plates, (15.0, 60.0))
-                and _in_image(cam, transform_points(inv_H(H), pts))):
+        if (plate_ok(cam, H, p0, plates, (15.0, 60.0))
+                and in_image(cam, transform_points(inv_H(H), pts))):
             return H
     raise RuntimeError("could not place an auxiliary camera for the nest stereo images")
 
 
-def _robot_mount(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def robot_mount(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """(H_rcs_ccs (4, 4), reflector_rcs (3,)): camera looking forward along RCS x, slightly down."""
     u = rng.uniform
     reflector = np.array([-150.0, 80.0, 600.0]) + rng.uniform(-20, 20, 3)
@@ -114,20 +115,19 @@ def _robot_mount(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     fwd = np.array([math.cos(math.radians(pitch)) * math.cos(math.radians(yaw)),
                     math.cos(math.radians(pitch)) * math.sin(math.radians(yaw)),
                     -math.sin(math.radians(pitch))])
-    H = _look_at(c, c + fwd, roll)
+    H = look_at(c, c + fwd, roll)
     return H, reflector
 
 
-def _robot_pose_w(pos_xy: np.ndarray, yaw_deg: float, tilt_deg: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+def robot_pose_w(pos_xy: np.ndarray, yaw_deg: float, tilt_deg: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """H_w_rcs (4, 4) of the robot at ``pos_xy`` [mm] with heading ``yaw_deg``, tilted by the floor
     by ``tilt_deg`` = (pitch, roll) [deg]: R = Rz(yaw) Ry(pitch) Rx(roll) about its floor contact."""
-    from ..robot import tilt_rotation
     return make_H(tilt_rotation(yaw_deg, tilt_deg[0], tilt_deg[1]), [pos_xy[0], pos_xy[1], 0.0])
 
 
-def _base_robot_pose(pn: ScenePlate, H_rcs_ccs: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+def base_robot_pose(pn: ScenePlate, H_rcs_ccs: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float]:
     """Nominal robot position (2,) and yaw [deg] in W so that the camera sees P_n from ~1.2 m."""
-    c = _centre(pn)
+    c = plate_centre(pn)
     dist = rng.uniform(1050, 1350)
     az = -90 + rng.uniform(-8, 8)
     cam_xy = c[:2] + dist * np.array([math.cos(math.radians(az)), math.sin(math.radians(az))])

@@ -10,18 +10,18 @@ import cv2
 import numpy as np
 
 from ..geometry import CameraModel, transform_points
-from .cameras import PIXEL_SIGMA, YAW_SIGMA_DEG, _wrap_deg, tracker_sigma_mm
+from .cameras import PIXEL_SIGMA, YAW_SIGMA_DEG, wrap_deg, tracker_sigma_mm
 from .render import ScenePlate
 
 _PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1]
 
 
-def _l(a) -> list:
+def as_list(a) -> list:
     return np.asarray(a, float).tolist()
 
 
 @dataclass
-class _Streams:
+class Streams:
     """The eight independent random streams of a scene, spawned from ``(seed, scene)``."""
 
     layout: np.random.Generator
@@ -34,13 +34,13 @@ class _Streams:
     imu: np.random.Generator
 
     @classmethod
-    def spawn(cls, scene: str, seed: int) -> _Streams:
+    def spawn(cls, scene: str, seed: int) -> Streams:
         ss = np.random.SeedSequence([int(seed), 20240611 + (0 if scene == "A" else 1)])
         return cls(*[np.random.default_rng(s) for s in ss.spawn(8)])
 
 
 @dataclass
-class _Readings:
+class Readings:
     """Simulated instrument readings (laser tracker, robot heading, pixel picks).
 
     All noise comes from the tracker stream ``rng`` in call order; ``noise=False`` reads exactly.
@@ -60,7 +60,7 @@ class _Readings:
 
     def yaw(self, yaw: float) -> float:
         """Heading reading [deg] of the true yaw [deg], wrapped to (-180, 180]."""
-        return _wrap_deg(yaw + (self.rng.normal(0.0, YAW_SIGMA_DEG) if self.noise else 0.0))
+        return wrap_deg(yaw + (self.rng.normal(0.0, YAW_SIGMA_DEG) if self.noise else 0.0))
 
     def px(self, uv: np.ndarray) -> np.ndarray:
         """Picked pixel position (2,) [px] of the true position ``uv`` (2,) [px]."""
@@ -75,12 +75,12 @@ class _Readings:
         yaw = math.degrees(math.atan2(H_tcs_rcs[1, 0], H_tcs_rcs[0, 0]))
         refl = self.track(transform_points(H_tcs_rcs, reflector_rcs)[0])
         if self.imu:
-            return {"reflector_tcs": _l(refl), "imu_yaw_deg": _wrap_deg(self.yaw(yaw) - self.heading_offset)}
-        return {"reflector_tcs": _l(refl), "yaw_deg": self.yaw(yaw)}
+            return {"reflector_tcs": as_list(refl), "imu_yaw_deg": wrap_deg(self.yaw(yaw) - self.heading_offset)}
+        return {"reflector_tcs": as_list(refl), "yaw_deg": self.yaw(yaw)}
 
 
 @dataclass
-class _Floor:
+class Floor:
     """The floor's tilt at the robot poses: a common (pitch, roll) plus one per pose, each normal
     with ``sigma_deg / sqrt 2`` per axis (so ``sigma_deg`` per pose in all), from its own stream."""
 
@@ -101,7 +101,7 @@ class _Floor:
 
 
 @dataclass
-class _Setup:
+class Setup:
     """What the stages share: output folder, cameras, plates (W), the tracker pose, streams."""
 
     out_dir: Path
@@ -109,10 +109,10 @@ class _Setup:
     cam_rob: CameraModel
     plates: list[ScenePlate]
     H_tcs_w: np.ndarray
-    rng: _Streams
-    read: _Readings
+    rng: Streams
+    read: Readings
     noise: bool
-    floor: _Floor | None = None
+    floor: Floor | None = None
 
     def tilt(self) -> tuple[float, float]:
         """(pitch, roll) [deg] the floor gives the next robot pose (zero on a flat floor)."""
@@ -134,7 +134,7 @@ class _Setup:
 
 
 @dataclass
-class _Robot:
+class SimRobot:
     """The simulated robot: camera mount, reflector lever arm and nominal pose in W."""
 
     H_rcs_ccs: np.ndarray  # (4, 4) camera -> robot

@@ -11,22 +11,22 @@ import time
 import numpy as np
 
 from ..geometry import inv_H, transform_points
-from .layout import _base_robot_pose, _robot_mount, _robot_pose_w
-from .readings import _l, _Robot, _Setup
+from .layout import base_robot_pose, robot_mount, robot_pose_w
+from .readings import as_list, SimRobot, Setup
 from .render import render_view
-from .visibility import _in_image, _plate_ok
+from .visibility import in_image, plate_ok
 
 
-def _make_robot(st: _Setup, robot_seed: int | None) -> _Robot:
+def make_robot(st: Setup, robot_seed: int | None) -> SimRobot:
     """The robot's mount (from ``robot_seed`` if given) and its nominal pose seeing P_n."""
     # robot_seed: the same robot (camera mount, reflector) in several set-ups, as in a study
-    H_rcs_ccs, reflector_rcs = _robot_mount(
+    H_rcs_ccs, reflector_rcs = robot_mount(
         st.rng.robot if robot_seed is None else np.random.default_rng([int(robot_seed), 4711]))
-    base_xy, base_yaw = _base_robot_pose(st.pn, H_rcs_ccs, st.rng.robot)
-    return _Robot(H_rcs_ccs, reflector_rcs, base_xy, base_yaw)
+    base_xy, base_yaw = base_robot_pose(st.pn, H_rcs_ccs, st.rng.robot)
+    return SimRobot(H_rcs_ccs, reflector_rcs, base_xy, base_yaw)
 
 
-def _captures(st: _Setup, rob: _Robot, captures: int,
+def robot_captures(st: Setup, rob: SimRobot, captures: int,
               capture_spread_mm: float) -> tuple[list, list, list[float]]:
     """Render the robot captures of P_n (``robot/NN.png``) with their pose readings.
 
@@ -48,9 +48,9 @@ def _captures(st: _Setup, rob: _Robot, captures: int,
             else:
                 xy = rob.base_xy + r_robot.uniform(-capture_spread_mm, capture_spread_mm, 2)
                 yaw = rob.base_yaw + r_robot.uniform(-5, 5)
-            H_w_rcs = _robot_pose_w(xy, yaw, tilt)
+            H_w_rcs = robot_pose_w(xy, yaw, tilt)
             H_w_ccs = H_w_rcs @ rob.H_rcs_ccs
-            if _plate_ok(cam_rob, H_w_ccs, pn, st.plates, (15.0, 60.0)):
+            if plate_ok(cam_rob, H_w_ccs, pn, st.plates, (15.0, 60.0)):
                 break
         else:
             raise RuntimeError("could not place the robot for a capture")
@@ -62,14 +62,14 @@ def _captures(st: _Setup, rob: _Robot, captures: int,
         H_tcs_rcs = st.H_tcs_w @ H_w_rcs
         caps.append({"image": rel, "camera": "robot", "plate": pn.name,
                      "robot_pose": st.read.pose(H_tcs_rcs, rob.reflector_rcs)})
-        truth_caps.append({"image": rel, "H_tcs_rcs": _l(H_tcs_rcs), "tilt_deg": list(tilt),
+        truth_caps.append({"image": rel, "H_tcs_rcs": as_list(H_tcs_rcs), "tilt_deg": list(tilt),
                            "yaw_deg": math.degrees(math.atan2(H_tcs_rcs[1, 0], H_tcs_rcs[0, 0])),
-                           "reflector_tcs": _l(transform_points(H_tcs_rcs, rob.reflector_rcs)[0]),
-                           "H_ccs_p0": _l(inv_H(H_w_ccs) @ st.p0.H_w_p)})
+                           "reflector_tcs": as_list(transform_points(H_tcs_rcs, rob.reflector_rcs)[0]),
+                           "H_ccs_p0": as_list(inv_H(H_w_ccs) @ st.p0.H_w_p)})
     return caps, truth_caps, t_rob
 
 
-def _heading_alignment(st: _Setup, rob: _Robot) -> tuple[dict, dict]:
+def heading_readings(st: Setup, rob: SimRobot) -> tuple[dict, dict]:
     """About 12 pose readings of the robot turning on the spot near its nominal position (IMU).
 
     Returns
@@ -83,14 +83,14 @@ def _heading_alignment(st: _Setup, rob: _Robot) -> tuple[dict, dict]:
     readings, truth_h = [], []
     for j in range(12):
         yaw = start + 30.0 * j + r_imu.uniform(-5, 5)
-        H_tcs_rcs = H_tcs_w @ _robot_pose_w(c_w, yaw)
+        H_tcs_rcs = H_tcs_w @ robot_pose_w(c_w, yaw)
         readings.append(st.read.pose(H_tcs_rcs, rob.reflector_rcs))
-        truth_h.append(_l(H_tcs_rcs))
-    truth = {"H_tcs_rcs": truth_h, "centre_tcs": _l(transform_points(H_tcs_w, [[*c_w, 0.0]])[0])}
+        truth_h.append(as_list(H_tcs_rcs))
+    truth = {"H_tcs_rcs": truth_h, "centre_tcs": as_list(transform_points(H_tcs_w, [[*c_w, 0.0]])[0])}
     return {"readings": readings}, truth
 
 
-def _reference_point(st: _Setup, rob: _Robot) -> tuple[np.ndarray, float, np.ndarray]:
+def _reference_point(st: Setup, rob: SimRobot) -> tuple[np.ndarray, float, np.ndarray]:
     """Home pose of the evaluation and the reference point 2-4 m in front of it.
 
     Returns
@@ -100,7 +100,7 @@ def _reference_point(st: _Setup, rob: _Robot) -> tuple[np.ndarray, float, np.nda
     r_eval = st.rng.evaluation
     home_xy = rob.base_xy + r_eval.uniform(-500, 500, 2)
     home_yaw = rob.base_yaw + r_eval.uniform(-60, 60)
-    H_w_home = _robot_pose_w(home_xy, home_yaw) @ rob.H_rcs_ccs
+    H_w_home = robot_pose_w(home_xy, home_yaw) @ rob.H_rcs_ccs
     fwd = H_w_home[:3, 2].copy()
     fwd[2] = 0
     fwd /= np.linalg.norm(fwd)
@@ -111,7 +111,7 @@ def _reference_point(st: _Setup, rob: _Robot) -> tuple[np.ndarray, float, np.nda
     return home_xy, home_yaw, p_ref_w
 
 
-def _shots(st: _Setup, rob: _Robot, shots: int, shot_images: bool, home_xy: np.ndarray,
+def _shots(st: Setup, rob: SimRobot, shots: int, shot_images: bool, home_xy: np.ndarray,
            home_yaw: float, p_ref_w: np.ndarray) -> tuple[list, list]:
     """Evaluation shots of the reference point ``p_ref_w`` (3,) [mm, W] from around the home pose.
 
@@ -131,27 +131,27 @@ def _shots(st: _Setup, rob: _Robot, shots: int, shot_images: bool, home_xy: np.n
         for attempt in range(2000):
             xy = home_xy + r_eval.uniform(-600, 600, 2)
             yaw = home_yaw + r_eval.uniform(-12, 12)
-            H_w_rcs = _robot_pose_w(xy, yaw, tilt)
+            H_w_rcs = robot_pose_w(xy, yaw, tilt)
             H_ccs_w = inv_H(H_w_rcs @ rob.H_rcs_ccs)
             p_c = transform_points(H_ccs_w, p_ref_w)
-            if 1500 < p_c[0, 2] < 4500 and _in_image(cam_rob, p_c, 0.05):
+            if 1500 < p_c[0, 2] < 4500 and in_image(cam_rob, p_c, 0.05):
                 break
         else:
             raise RuntimeError("could not place the robot for an evaluation shot")
         uv = cam_rob.project(p_c)[0]
         H_tcs_rcs = st.H_tcs_w @ H_w_rcs
-        shot = {"point_px": _l(st.read.px(uv)), "robot_pose": st.read.pose(H_tcs_rcs, rob.reflector_rcs)}
+        shot = {"point_px": as_list(st.read.px(uv)), "robot_pose": st.read.pose(H_tcs_rcs, rob.reflector_rcs)}
         if shot_images:
             rel = f"eval/{m + 1:02d}.png"
             img = render_view(cam_rob, H_ccs_w, [], st.rng.img, st.noise, marks=[(p_ref_w, 6.0)])
             st.write(rel, img)
             shot["image"] = rel
         shot_list.append(shot)
-        truth_shots.append({"H_tcs_rcs": _l(H_tcs_rcs), "point_px": _l(uv)})
+        truth_shots.append({"H_tcs_rcs": as_list(H_tcs_rcs), "point_px": as_list(uv)})
     return shot_list, truth_shots
 
 
-def _evaluation(st: _Setup, rob: _Robot, shots: int, shot_images: bool) -> tuple[list, dict, dict]:
+def evaluation_block(st: Setup, rob: SimRobot, shots: int, shot_images: bool) -> tuple[list, dict, dict]:
     """The evaluation: a tracker-measured reference point and ``shots`` robot shots of it.
 
     Returns
@@ -161,5 +161,5 @@ def _evaluation(st: _Setup, rob: _Robot, shots: int, shot_images: bool) -> tuple
     home_xy, home_yaw, p_ref_w = _reference_point(st, rob)
     p_ref_tcs = transform_points(st.H_tcs_w, p_ref_w)[0]
     shot_list, truth_shots = _shots(st, rob, shots, shot_images, home_xy, home_yaw, p_ref_w)
-    block = {"reference_point_tcs": _l(st.read.track(p_ref_tcs)), "shots": shot_list}
-    return _l(p_ref_tcs), block, {"shots": truth_shots}
+    block = {"reference_point_tcs": as_list(st.read.track(p_ref_tcs)), "shots": shot_list}
+    return as_list(p_ref_tcs), block, {"shots": truth_shots}

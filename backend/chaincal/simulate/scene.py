@@ -1,6 +1,6 @@
 """The main entry point :func:`simulate_scene`, its set-up stages and the aux-camera images.
 
-The stages draw from eight independent random streams (:class:`_Streams`) and run in a fixed
+The stages draw from eight independent random streams (:class:`Streams`) and run in a fixed
 order (layout and tracker; chain images; nests; robot captures; heading alignment; evaluation),
 which fixes the order of the draws within each stream (image noise and tracker readings are
 shared by several stages): a seed always renders the same bundle, byte for byte. Keep that
@@ -16,12 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import DetectionError
 from ..geometry import CameraModel, Rz_deg, inv_H, make_H, transform_points
+from ..targets import detect_plates, estimate_pose
 from .cameras import NEST_OFFSET_MM, aux_camera, print_scales, robot_camera, stated_camera, stated_std_deviations
-from .layout import _centre, _layout, _nest_camera, _sample_chain_camera
-from .readings import _Floor, _l, _Readings, _Setup, _Streams
+from .layout import nest_camera, plate_centre, plate_layout, sample_chain_camera
+from .readings import Floor, Readings, Setup, Streams, as_list
 from .render import ScenePlate, new_scene, render_view
-from .robot import _captures, _evaluation, _heading_alignment, _make_robot
+from .robot import evaluation_block, heading_readings, make_robot, robot_captures
 
 BUNDLE_FORMAT = "chaincal-bundle/1"
 NEST_NAMES = ["r", "g", "b"]
@@ -34,7 +36,7 @@ def _place_tracker(plates: list[ScenePlate], rng: np.random.Generator) -> np.nda
     """H_w_tcs (4, 4): a levelled tracker 3-5 m from the plates' centroid, arbitrary heading."""
     phi = rng.uniform(-180, 180)
     dist_t = rng.uniform(3000, 5000)
-    centroid = np.mean([_centre(p) for p in plates], axis=0)
+    centroid = np.mean([plate_centre(p) for p in plates], axis=0)
     origin = centroid + np.array([dist_t * math.cos(math.radians(phi)),
                                   dist_t * math.sin(math.radians(phi)), 0.0])
     origin[2] = rng.uniform(1200, 1600)
@@ -59,18 +61,18 @@ def _truth_frames(scene: str, seed: int, scale: float, noise: bool, H_w_tcs: np.
     H_tcs_w = inv_H(H_w_tcs)
     truth: dict = {"scene": scene, "seed": int(seed), "scale": float(scale), "noise": bool(noise),
                    "frames": "H_a_b maps points of frame b into frame a; mm",
-                   "H_w_tcs": _l(H_w_tcs)}
-    truth["H_tcs_p"] = {p.name: _l(H_tcs_w @ p.H_w_p) for p in plates}
+                   "H_w_tcs": as_list(H_w_tcs)}
+    truth["H_tcs_p"] = {p.name: as_list(H_tcs_w @ p.H_w_p) for p in plates}
     H_tcs_p0 = H_tcs_w @ p0.H_w_p
-    truth["H_p0_tcs"] = _l(inv_H(H_tcs_p0))
-    truth["H_pn_p0"] = _l(inv_H(pn.H_w_p) @ p0.H_w_p)
-    truth["plate_links"] = {f"{a.name}->{b.name}": _l(inv_H(b.H_w_p) @ a.H_w_p)
+    truth["H_p0_tcs"] = as_list(inv_H(H_tcs_p0))
+    truth["H_pn_p0"] = as_list(inv_H(pn.H_w_p) @ p0.H_w_p)
+    truth["plate_links"] = {f"{a.name}->{b.name}": as_list(inv_H(b.H_w_p) @ a.H_w_p)
                             for a, b in zip(plates[:-1], plates[1:])}
-    truth["nests_p0"] = {k: _l(v) for k, v in zip(NEST_NAMES, nests_p0)}
-    truth["nest_surface_p0"] = {k: _l(v) for k, v in zip(NEST_NAMES, nests_surface)}
+    truth["nests_p0"] = {k: as_list(v) for k, v in zip(NEST_NAMES, nests_p0)}
+    truth["nest_surface_p0"] = {k: as_list(v) for k, v in zip(NEST_NAMES, nests_surface)}
     truth["reflector_offset_mm"] = NEST_OFFSET_MM
     nests_tcs = transform_points(H_tcs_p0, nests_p0)
-    truth["nests_tcs"] = {k: _l(v) for k, v in zip(NEST_NAMES, nests_tcs)}
+    truth["nests_tcs"] = {k: as_list(v) for k, v in zip(NEST_NAMES, nests_tcs)}
     return truth
 
 
@@ -97,7 +99,7 @@ def _session_header(scene: str, seed: int, cameras: dict, plates: list[ScenePlat
     return session
 
 
-def _chain_images(st: _Setup, scene: str, images_per_link: int) -> tuple[list, list, list[float]]:
+def _chain_images(st: Setup, scene: str, images_per_link: int) -> tuple[list, list, list[float]]:
     """Render the auxiliary-camera chain images (``chain/NN.png``), pair by pair of plates.
 
     Returns
@@ -119,7 +121,7 @@ def _chain_images(st: _Setup, scene: str, images_per_link: int) -> tuple[list, l
             t_chain.append(time.perf_counter() - t0)
             chain.append({"image": rel, "camera": "aux", "plates": [a.name, b.name]})
             truth_chain.append({"image": rel, "plates": [a.name, b.name],
-                                "H_tcs_acs": _l(st.H_tcs_w @ H_w_acs)})
+                                "H_tcs_acs": as_list(st.H_tcs_w @ H_w_acs)})
     return chain, truth_chain, t_chain
 
 
@@ -128,7 +130,7 @@ def _chain_images(st: _Setup, scene: str, images_per_link: int) -> tuple[list, l
 CHAIN_VIEW_ATTEMPTS = 8
 
 
-def _usable_chain_view(st: _Setup, a: ScenePlate, b: ScenePlate, side: str) -> tuple[np.ndarray, np.ndarray]:
+def _usable_chain_view(st: Setup, a: ScenePlate, b: ScenePlate, side: str) -> tuple[np.ndarray, np.ndarray]:
     """(H_w_acs (4, 4), rendered image) of an auxiliary view in which both plates of the link are
     detected with a usable pose, as the pipeline will search them; redrawn otherwise.
 
@@ -137,13 +139,11 @@ def _usable_chain_view(st: _Setup, a: ScenePlate, b: ScenePlate, side: str) -> t
     :data:`CHAIN_VIEW_ATTEMPTS` is usable (images too small to detect anything, e.g. scale 0.1
     for geometry-only tests) the first one is kept.
     """
-    from ..errors import DetectionError
-    from ..targets import detect_plates, estimate_pose
 
     specs = {a.name: a.spec, b.name: b.spec}
     first = None
     for _ in range(CHAIN_VIEW_ATTEMPTS):
-        H_w_acs = _sample_chain_camera(st.cam_aux, a, b, st.plates, side, st.rng.aux)
+        H_w_acs = sample_chain_camera(st.cam_aux, a, b, st.plates, side, st.rng.aux)
         img = render_view(st.cam_aux, inv_H(H_w_acs), st.plates, st.rng.img, st.noise)
         first = first or (H_w_acs, img)
         dets = detect_plates(img, specs)
@@ -158,7 +158,7 @@ def _usable_chain_view(st: _Setup, a: ScenePlate, b: ScenePlate, side: str) -> t
     return first
 
 
-def _nest_stereo(st: _Setup, nests_p0: np.ndarray) -> tuple[dict, list]:
+def _nest_stereo(st: Setup, nests_p0: np.ndarray) -> tuple[dict, list]:
     """Render three auxiliary images of P0 (``nests/NN.png``) with the nests' pixel positions.
 
     ``nests_p0`` (3, 3) are the reflector centres [mm, PCS of P0]; the pixel positions are those
@@ -172,7 +172,7 @@ def _nest_stereo(st: _Setup, nests_p0: np.ndarray) -> tuple[dict, list]:
     (st.out_dir / "nests").mkdir(parents=True, exist_ok=True)
     images, truth_nests = [], []
     for k in range(3):
-        H_w_acs = _nest_camera(cam_aux, p0, k, st.plates, st.rng.nest)
+        H_w_acs = nest_camera(cam_aux, p0, k, st.plates, st.rng.nest)
         img = render_view(cam_aux, inv_H(H_w_acs), st.plates, st.rng.img, st.noise)
         rel = f"nests/{k + 1:02d}.png"
         st.write(rel, img)
@@ -180,9 +180,9 @@ def _nest_stereo(st: _Setup, nests_p0: np.ndarray) -> tuple[dict, list]:
         # nests_px: the nest *surface* centre = reflector centre + D e_z(P0)
         uv = cam_aux.project_H(H_acs_p0, nests_p0 + np.array([0.0, 0.0, NEST_OFFSET_MM]))
         images.append({"image": rel,
-                       "nests_px": {n: _l(st.read.px(uv[j])) for j, n in enumerate(NEST_NAMES)}})
-        truth_nests.append({"image": rel, "H_tcs_acs": _l(st.H_tcs_w @ H_w_acs),
-                            "nests_px": {n: _l(uv[j]) for j, n in enumerate(NEST_NAMES)}})
+                       "nests_px": {n: as_list(st.read.px(uv[j])) for j, n in enumerate(NEST_NAMES)}})
+        truth_nests.append({"image": rel, "H_tcs_acs": as_list(st.H_tcs_w @ H_w_acs),
+                            "nests_px": {n: as_list(uv[j]) for j, n in enumerate(NEST_NAMES)}})
     block = {"camera": "aux", "reflector_offset_mm": NEST_OFFSET_MM, "images": images}
     return block, truth_nests
 
@@ -261,23 +261,23 @@ def simulate_scene(scene: str, seed: int, out_dir: Path, scale: float = 1.0, cap
     out_dir = Path(out_dir)
     (out_dir / "chain").mkdir(parents=True, exist_ok=True)
     (out_dir / "robot").mkdir(parents=True, exist_ok=True)
-    rng = _Streams.spawn(scene, seed)
+    rng = Streams.spawn(scene, seed)
     new_scene()  # textures of an earlier scene in this process would change the images
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
 
     cam_aux = aux_camera(scale)
     cam_rob = robot_camera(scale)
-    plates = _layout(scene, rng.layout)
+    plates = plate_layout(scene, rng.layout)
     for p in plates:  # printed at the true scale; the layout (poses, nests) stays nominal
         p.print_scale = factors[p.name]
     H_w_tcs = _place_tracker(plates, rng.layout)
     heading_offset = float(np.round(rng.imu.uniform(-170, 170), 1)) if imu else 0.0
     if not (math.isfinite(floor_tilt_deg) and 0.0 <= floor_tilt_deg <= 2.0):
         raise ValueError(f"floor tilt must be between 0 and 2 deg (got {floor_tilt_deg!r})")
-    floor = _Floor(np.random.default_rng([int(seed), 21, 2 if scene == "A" else 3]), float(floor_tilt_deg))
-    st = _Setup(out_dir, cam_aux, cam_rob, plates, inv_H(H_w_tcs), rng,
-                _Readings(rng.track, noise, imu, heading_offset), noise, floor)
+    floor = Floor(np.random.default_rng([int(seed), 21, 2 if scene == "A" else 3]), float(floor_tilt_deg))
+    st = Setup(out_dir, cam_aux, cam_rob, plates, inv_H(H_w_tcs), rng,
+                Readings(rng.track, noise, imu, heading_offset), noise, floor)
 
     nests_surface, nests_p0 = _reference_nests(st.p0)
     truth = _truth_frames(scene, seed, scale, noise, H_w_tcs, plates, nests_surface, nests_p0)
@@ -292,25 +292,25 @@ def simulate_scene(scene: str, seed: int, out_dir: Path, scale: float = 1.0, cap
     if nest_stereo:
         session["nest_stereo"], truth["nest_stereo"] = _nest_stereo(st, nests_p0)
     else:
-        session["nests_in_reference_plate"] = {k: _l(v) for k, v in zip(NEST_NAMES, nests_p0)}
+        session["nests_in_reference_plate"] = {k: as_list(v) for k, v in zip(NEST_NAMES, nests_p0)}
     nests_tcs = transform_points(st.H_tcs_w @ st.p0.H_w_p, nests_p0)
-    session["tracker"] = {"nests": {k: _l(st.read.track(v)) for k, v in zip(NEST_NAMES, nests_tcs)}}
+    session["tracker"] = {"nests": {k: as_list(st.read.track(v)) for k, v in zip(NEST_NAMES, nests_tcs)}}
 
-    rob = _make_robot(st, robot_seed)
-    truth.update({"H_ccs_rcs": _l(inv_H(rob.H_rcs_ccs)), "H_rcs_ccs": _l(rob.H_rcs_ccs),
-                  "reflector_rcs": _l(rob.reflector_rcs), "heading_offset_deg": heading_offset})
-    session["robot"] = {"reflector_rcs": _l(rob.reflector_rcs)}
+    rob = make_robot(st, robot_seed)
+    truth.update({"H_ccs_rcs": as_list(inv_H(rob.H_rcs_ccs)), "H_rcs_ccs": as_list(rob.H_rcs_ccs),
+                  "reflector_rcs": as_list(rob.reflector_rcs), "heading_offset_deg": heading_offset})
+    session["robot"] = {"reflector_rcs": as_list(rob.reflector_rcs)}
     if floor_tilt_deg > 0:
         session["robot"]["floor_tilt_sigma_deg"] = float(floor_tilt_deg)
-    session["captures"], truth["captures"], t_rob = _captures(st, rob, captures, capture_spread_mm)
+    session["captures"], truth["captures"], t_rob = robot_captures(st, rob, captures, capture_spread_mm)
     if t_rob:
         timings["robot_image_s"] = float(np.mean(t_rob))
 
     if imu:
-        session["heading_alignment"], truth["heading_alignment"] = _heading_alignment(st, rob)
+        session["heading_alignment"], truth["heading_alignment"] = heading_readings(st, rob)
 
     if shots > 0:
-        truth["reference_point_tcs"], session["evaluation"], truth["evaluation"] = _evaluation(
+        truth["reference_point_tcs"], session["evaluation"], truth["evaluation"] = evaluation_block(
             st, rob, shots, shot_images)
 
     timings["total_s"] = time.perf_counter() - t_start

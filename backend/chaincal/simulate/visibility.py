@@ -8,19 +8,19 @@ from ..geometry import CameraModel, inv_H, transform_points
 from .render import ScenePlate
 
 
-def _r_max(cam: CameraModel) -> float:
+def r_max(cam: CameraModel) -> float:
     corners = np.array([[0, 0], [cam.width - 1, 0], [0, cam.height - 1],
                         [cam.width - 1, cam.height - 1]], float)
     return float(np.max(np.linalg.norm(cam.normalize(corners), axis=1)))
 
 
-def _in_image(cam: CameraModel, p_cam: np.ndarray, margin_frac: float = 0.03) -> bool:
+def in_image(cam: CameraModel, p_cam: np.ndarray, margin_frac: float = 0.03) -> bool:
     """True when all points (N, 3) of the camera frame project well inside the image."""
     p = np.asarray(p_cam, float).reshape(-1, 3)
     if np.any(p[:, 2] <= 10.0):
         return False
     xy = p[:, :2] / p[:, 2:3]
-    if np.any(np.linalg.norm(xy, axis=1) >= 0.98 * _r_max(cam)):
+    if np.any(np.linalg.norm(xy, axis=1) >= 0.98 * r_max(cam)):
         return False
     uv = cam.project(p)
     m = margin_frac * max(cam.width, cam.height)
@@ -28,7 +28,7 @@ def _in_image(cam: CameraModel, p_cam: np.ndarray, margin_frac: float = 0.03) ->
                        & (uv[:, 1] > m) & (uv[:, 1] < cam.height - 1 - m)))
 
 
-def _view_angle_deg(H_w_cam: np.ndarray, plate: ScenePlate) -> float:
+def view_angle_deg(H_w_cam: np.ndarray, plate: ScenePlate) -> float:
     """Angle between the plate's front normal and the direction from the plate centre to the camera.
 
     Returns 180 if the camera is behind the plate.
@@ -41,7 +41,7 @@ def _view_angle_deg(H_w_cam: np.ndarray, plate: ScenePlate) -> float:
     return float(np.degrees(np.arccos(np.clip(n @ d, -1, 1))))
 
 
-def _occluded(H_w_cam: np.ndarray, pts_w: np.ndarray, target: str, plates: list[ScenePlate]) -> bool:
+def occluded(H_w_cam: np.ndarray, pts_w: np.ndarray, target: str, plates: list[ScenePlate]) -> bool:
     """True when any ray camera -> point (N, 3) hits another plate before reaching the point."""
     eye = H_w_cam[:3, 3]
     pts_w = np.asarray(pts_w, float).reshape(-1, 3)
@@ -63,7 +63,7 @@ def _occluded(H_w_cam: np.ndarray, pts_w: np.ndarray, target: str, plates: list[
     return False
 
 
-def _plate_points(plate: ScenePlate, with_margin: bool = False) -> np.ndarray:
+def plate_points(plate: ScenePlate, with_margin: bool = False) -> np.ndarray:
     """Chessboard corners and outline (N, 3) of a plate in the scene frame."""
     sx, sy = plate.spec.size_mm
     m = plate.margin_mm if with_margin else 0.0
@@ -72,15 +72,15 @@ def _plate_points(plate: ScenePlate, with_margin: bool = False) -> np.ndarray:
     return transform_points(plate.H_w_p, pts)
 
 
-def _plate_ok(cam: CameraModel, H_w_cam: np.ndarray, plate: ScenePlate, plates: list[ScenePlate],
+def plate_ok(cam: CameraModel, H_w_cam: np.ndarray, plate: ScenePlate, plates: list[ScenePlate],
               angle_range=(18.0, 65.0)) -> bool:
-    ang = _view_angle_deg(H_w_cam, plate)
+    ang = view_angle_deg(H_w_cam, plate)
     if not (angle_range[0] <= ang <= angle_range[1]):
         return False
-    pts = _plate_points(plate)
-    if not _in_image(cam, transform_points(inv_H(H_w_cam), pts)):
+    pts = plate_points(plate)
+    if not in_image(cam, transform_points(inv_H(H_w_cam), pts)):
         return False
-    return not _occluded(H_w_cam, pts, plate.name, plates)
+    return not occluded(H_w_cam, pts, plate.name, plates)
 
 
 MIN_SQUARE_PX = 20.0  # smallest projected square edge [px] the rendered plates are decoded whole at (15-16 px lost most corners)
@@ -103,6 +103,6 @@ def plate_detectable(cam: CameraModel, H_w_cam: np.ndarray, plate: ScenePlate, p
     (4, 4, camera -> scene frame): viewed within ``angle_range`` [deg] of its normal, every corner
     and its outline inside the image, not hidden by another of ``plates``, and its squares at
     least ``min_px`` pixels (smaller markers are not decoded reliably)."""
-    if not _plate_ok(cam, H_w_cam, plate, plates, angle_range):
+    if not plate_ok(cam, H_w_cam, plate, plates, angle_range):
         return False
     return min_square_px(cam, inv_H(H_w_cam), plate) >= min_px

@@ -10,9 +10,8 @@ from fastapi.responses import StreamingResponse
 
 from .. import schemas as s
 from .. import store
-from ..db import Database
 from ..settings import Settings
-from .deps import get_dbm, get_settings, read_upload
+from .deps import DbDep, get_settings, read_upload
 
 router = APIRouter(tags=["bundles"])
 ERRORS = {413: {"model": s.ErrorBody}, 415: {"model": s.ErrorBody}, 422: {"model": s.ErrorBody}}
@@ -20,7 +19,7 @@ ERRORS = {413: {"model": s.ErrorBody}, 415: {"model": s.ErrorBody}, 422: {"model
 
 @router.post("/bundles", status_code=201, response_model=s.BundleImported, responses=ERRORS,
              summary="Import a chaincal-bundle/1 zip as a new session (all or nothing)")
-async def import_bundle(file: UploadFile = File(..., description="zip of a bundle folder"),
+async def import_bundle(dbm: DbDep, file: UploadFile = File(..., description="zip of a bundle folder"),
                         robot_name: str | None = Form(
                             None, max_length=200,
                             description="name or serial of the robot, when the bundle names none "
@@ -28,7 +27,6 @@ async def import_bundle(file: UploadFile = File(..., description="zip of a bundl
                         require_robot_name: bool = Form(
                             False, description="refuse (422, field robot_name) a bundle that names no "
                                                "robot when robot_name is not given (the wizard asks then)"),
-                        dbm: Database = Depends(get_dbm),
                         settings: Settings = Depends(get_settings)) -> s.BundleImported:
     data = await read_upload(file, settings)
 
@@ -43,7 +41,7 @@ async def import_bundle(file: UploadFile = File(..., description="zip of a bundl
 @router.get("/sessions/{session_id}/bundle", response_class=StreamingResponse,
             responses={200: {"content": {"application/zip": {}}}, 404: {"model": s.ErrorBody}},
             summary="The session as a bundle zip (re-imports to the same result)")
-def export_bundle(session_id: int, dbm: Database = Depends(get_dbm)):
+def export_bundle(session_id: int, dbm: DbDep):
     tmp = tempfile.SpooledTemporaryFile(max_size=64 * 1024**2)
     name = store.export_bundle(dbm, session_id, tmp)
     size = tmp.tell()

@@ -26,12 +26,11 @@ from ...bundle import CameraSpec
 from ...calibrate import calibrate_camera
 from ...targets import PlateSpec
 from .. import schemas as s
-from .. import store, views
-from ..db import Database
+from .. import presenters, store
 from ..errors import Invalid
 from ..images import inspect_image, memory_budget
 from ..settings import Settings
-from .deps import get_dbm, get_settings, read_upload
+from .deps import DbDep, get_settings, read_upload
 
 router = APIRouter(tags=["calibration"])
 ERR = {413: {"model": s.ErrorBody}, 415: {"model": s.ErrorBody}, 422: {"model": s.ErrorBody}}
@@ -93,7 +92,7 @@ def _plate_from_form(text: str) -> PlateSpec:
 
 @router.post("/cameras/calibrate", response_model=CameraCalibrated, responses=ERR,
              summary="Calibrate a camera from 4 or more images of one ChArUco plate (10 or more recommended)")
-async def calibrate(
+async def calibrate(dbm: DbDep, 
     files: list[UploadFile] = File(..., description="Images of the plate (PNG, JPEG, TIFF or BMP), one camera, one resolution"),
     plate: str = Form(..., description='PlateSpec as JSON, e.g. {"squares": [5, 7], "square_mm": 40, '
                                        '"marker_mm": 20, "dictionary": "DICT_6X6_250"}'),
@@ -103,8 +102,7 @@ async def calibrate(
     zero_tangent: bool = Form(False, description="CALIB_ZERO_TANGENT_DIST: p1 = p2 = 0"),
     fix_aspect: bool = Form(False, description="CALIB_FIX_ASPECT_RATIO: fx = fy"),
     skip_unusable: bool = Form(True, description="Leave out images without the plate (with a warning) "
-                                                 "instead of refusing"),
-    dbm: Database = Depends(get_dbm), settings: Settings = Depends(get_settings),
+                                                 "instead of refusing"), settings: Settings = Depends(get_settings),
 ) -> CameraCalibrated:
     spec = _plate_from_form(plate)
     if len(files) > MAX_CALIBRATION_IMAGES:
@@ -123,7 +121,7 @@ async def calibrate(
     out = CameraCalibrated(name=name, **doc)
     if store_camera:
         with dbm.write() as db:
-            out.stored = views.camera_out(store.camera_row(db, name, out.camera))
+            out.stored = presenters.camera_out(store.camera_row(db, name, out.camera))
     return out
 
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from fastapi import Request, UploadFile
+from typing import Annotated
+
+from fastapi import Depends, Request, UploadFile
 
 from ..db import Database
 from ..errors import Invalid, PayloadTooLarge
@@ -12,6 +14,10 @@ from ..settings import Settings
 def get_dbm(request: Request) -> Database:
     """The application's database."""
     return request.app.state.dbm
+
+
+DbDep = Annotated[Database, Depends(get_dbm)]
+"""A route's database parameter: ``dbm: DbDep`` (the application's :class:`Database`)."""
 
 
 def get_settings(request: Request) -> Settings:

@@ -10,7 +10,6 @@ Results never change, so the slow files (PDF, scene) are kept in a small in-memo
 from __future__ import annotations
 
 import json
-
 import logging
 import threading
 from collections import OrderedDict
@@ -23,12 +22,16 @@ from fastapi.responses import Response
 
 from ... import exports as ex
 from ...imports import read_camera_file, read_halcon_camera, read_halcon_pose
+from ...report import calibration_report
+from ...scene3d import scene_html
 from .. import schemas as s
+from ..audit import sign_off_people
 from ..db import Database
 from ..errors import Invalid, NotFound, UnsupportedMedia
+from ..guidance import report_guidance
 from ..settings import Settings
 from ..store import ResultContext, result_context
-from .deps import get_dbm, get_settings, read_upload
+from .deps import DbDep, get_settings, read_upload
 
 router = APIRouter(tags=["downloads"])
 logging.getLogger("fontTools").setLevel(logging.WARNING)  # PDF font subsetting logs every glyph at INFO
@@ -69,25 +72,22 @@ def _evaluation(ctx: ResultContext) -> dict:
 
 
 def _report(ctx: ResultContext, q: dict):
-    from ...report import calibration_report
-    from ..audit import sign_off_people
 
     sign_off = {"session_id": ctx.session_id, "result_id": ctx.result_id,
                 **sign_off_people(q["dbm"], ctx.session_id, ctx.job_id)}
     pdf = calibration_report(ctx.document, ctx.bundle, sign_off=sign_off,
                              images=ctx.images if ctx.bundle is not None else None,
                              guidance=json.loads(q["guidance"]) if q.get("guidance") else None)
-    return pdf, f"{ex._slug(ctx.document.get('name'))}_report.pdf", "application/pdf"
+    return pdf, f"{ex.file_slug(ctx.document.get('name'))}_report.pdf", "application/pdf"
 
 
 def _scene(ctx: ResultContext, q: dict):
-    from ...scene3d import scene_html
 
     if ctx.bundle is None:
         raise NotFound(f"the inputs of result {ctx.result_id} are no longer stored; no 3D scene",
                        field="result_id")
     html = scene_html(ctx.bundle, ctx.document, ctx.images, magnify=float(q.get("magnify") or 1.0))
-    return html.encode(), f"{ex._slug(ctx.document.get('name'))}_scene.html", "text/html; charset=utf-8"
+    return html.encode(), f"{ex.file_slug(ctx.document.get('name'))}_scene.html", "text/html; charset=utf-8"
 
 
 KINDS: dict[str, Kind] = {k.kind: k for k in (
@@ -110,7 +110,7 @@ KINDS: dict[str, Kind] = {k.kind: k for k in (
          lambda c, q: (_evaluation(c), ex.metrics_csv(c.document))[1]),
     Kind("metrics-summary", "Evaluation summary (CSV)",
          lambda c, q: ex.metrics_summary_csv(_evaluation(c)["summary"],
-                                             f"{ex._slug(c.document.get('name'))}_summary.csv")),
+                                             f"{ex.file_slug(c.document.get('name'))}_summary.csv")),
     Kind("report", "Calibration report (PDF)", _report, slow=True),
     Kind("scene", "3D scene, self-contained HTML (viser)", _scene, slow=True),
 )}
@@ -157,7 +157,6 @@ def _guidance(dbm: Database, ctx: ResultContext, kind: str) -> dict:
     JSON text (hashable: it is part of the report's cache key)."""
     if kind != "report":
         return {}
-    from ..guidance import report_guidance
 
     return {"guidance": json.dumps(report_guidance(dbm, ctx.session_id, ctx.result_id))}
 
@@ -181,7 +180,7 @@ def _produce(ctx: ResultContext, kind: str, q: dict, dbm: Database) -> tuple[byt
 
 def _listing(ctx: ResultContext, base: str, q: dict) -> s.DownloadList:
     items, unavailable = [], []
-    slug = ex._slug(ctx.document.get("name"))
+    slug = ex.file_slug(ctx.document.get("name"))
     fixed_names = {"report": f"{slug}_report.pdf", "scene": f"{slug}_scene.html"}
     media = {"report": "application/pdf", "scene": "text/html; charset=utf-8"}
     for k in KINDS.values():
@@ -226,18 +225,17 @@ CHILD = Query("camera_optical_frame", description="Child frame / link (the camer
 
 @router.get("/sessions/{session_id}/downloads", response_model=s.DownloadList, responses=ERR,
             summary="Downloads of the session's newest (or a given) result")
-def session_downloads(session_id: int, result_id: int | None = Query(None),
-                      parent_frame: str = PARENT, child_frame: str = CHILD,
-                      dbm: Database = Depends(get_dbm)) -> s.DownloadList:
+def session_downloads(dbm: DbDep, session_id: int, result_id: int | None = Query(None),
+                      parent_frame: str = PARENT, child_frame: str = CHILD) -> s.DownloadList:
     ctx = result_context(dbm, session_id=session_id, result_id=result_id)
     return _listing(ctx, f"/api/results/{ctx.result_id}/downloads", _frames(parent_frame, child_frame))
 
 
 @router.get("/sessions/{session_id}/downloads/{kind:path}", responses=ERR,
             summary="One download of the session's newest (or a given) result")
-def session_download(session_id: int, kind: str, result_id: int | None = Query(None),
-                     parent_frame: str = PARENT, child_frame: str = CHILD, magnify: float = Query(1.0, gt=0, le=1e4),
-                     dbm: Database = Depends(get_dbm)) -> Response:
+def session_download(dbm: DbDep, session_id: int, kind: str, result_id: int | None = Query(None),
+                     parent_frame: str = PARENT, child_frame: str = CHILD,
+                     magnify: float = Query(1.0, gt=0, le=1e4)) -> Response:
     ctx = result_context(dbm, session_id=session_id, result_id=result_id)
     q = {**_frames(parent_frame, child_frame), "magnify": magnify, **_guidance(dbm, ctx, kind)}
     return _attachment(*_produce(ctx, kind, q, dbm))
@@ -245,15 +243,15 @@ def session_download(session_id: int, kind: str, result_id: int | None = Query(N
 
 @router.get("/results/{result_id}/downloads", response_model=s.DownloadList, responses=ERR,
             summary="Downloads of one result")
-def result_downloads(result_id: int, parent_frame: str = PARENT, child_frame: str = CHILD,
-                     dbm: Database = Depends(get_dbm)) -> s.DownloadList:
+def result_downloads(dbm: DbDep, result_id: int, parent_frame: str = PARENT,
+                     child_frame: str = CHILD) -> s.DownloadList:
     ctx = result_context(dbm, result_id=result_id)
     return _listing(ctx, f"/api/results/{result_id}/downloads", _frames(parent_frame, child_frame))
 
 
 @router.get("/results/{result_id}/downloads/{kind:path}", responses=ERR, summary="One download of a result")
-def result_download(result_id: int, kind: str, parent_frame: str = PARENT, child_frame: str = CHILD,
-                    magnify: float = Query(1.0, gt=0, le=1e4), dbm: Database = Depends(get_dbm)) -> Response:
+def result_download(dbm: DbDep, result_id: int, kind: str, parent_frame: str = PARENT, child_frame: str = CHILD,
+                    magnify: float = Query(1.0, gt=0, le=1e4)) -> Response:
     ctx = result_context(dbm, result_id=result_id)
     q = {**_frames(parent_frame, child_frame), "magnify": magnify, **_guidance(dbm, ctx, kind)}
     return _attachment(*_produce(ctx, kind, q, dbm))

@@ -14,13 +14,12 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Query
 from pydantic import BaseModel, Field
 
 from .. import guidance as svc
 from .. import schemas as s
-from ..db import Database
-from .deps import get_dbm
+from .deps import DbDep
 
 router = APIRouter(tags=["guidance"])
 ERR = {404: {"model": s.ErrorBody}, 409: {"model": s.ErrorBody}, 422: {"model": s.ErrorBody}}
@@ -111,30 +110,29 @@ class NextBestOut(BaseModel):
 @router.get("/sessions/{session_id}/next-best", response_model=NextBestOut, responses=ERR,
             summary="The next chain image, robot capture, nest stereo image or evaluation shot, ranked "
                     "by how much it cuts the uncertainty, and whether the precision target is reached")
-def get_next_best(session_id: int, limit: int = Query(10, ge=1, le=50),
-                  dbm: Database = Depends(get_dbm)) -> dict:
+def get_next_best(dbm: DbDep, session_id: int, limit: int = Query(10, ge=1, le=50)) -> dict:
     return svc.next_best(dbm, session_id, limit)
 
 
 @router.put("/sessions/{session_id}/target", response_model=TargetOut, responses=ERR,
             summary="Set the session's precision target of the guidance")
-def put_session_target(session_id: int, body: TargetIn, dbm: Database = Depends(get_dbm)) -> dict:
+def put_session_target(session_id: int, body: TargetIn, dbm: DbDep) -> dict:
     return svc.set_session_target(dbm, session_id, body.model_dump())
 
 
 @router.delete("/sessions/{session_id}/target", response_model=TargetOut, responses=ERR,
                summary="Clear the session's target (the robot's or the default applies)")
-def delete_session_target(session_id: int, dbm: Database = Depends(get_dbm)) -> dict:
+def delete_session_target(session_id: int, dbm: DbDep) -> dict:
     return svc.set_session_target(dbm, session_id, None)
 
 
 @router.put("/robots/{robot_id}/target", response_model=TargetOut, responses=ERR,
             summary="Set the robot's precision target (for its sessions without their own)")
-def put_robot_target(robot_id: int, body: TargetIn, dbm: Database = Depends(get_dbm)) -> dict:
+def put_robot_target(robot_id: int, body: TargetIn, dbm: DbDep) -> dict:
     return svc.set_robot_target(dbm, robot_id, body.model_dump())
 
 
 @router.delete("/robots/{robot_id}/target", response_model=TargetOut, responses=ERR,
                summary="Clear the robot's target (the default applies)")
-def delete_robot_target(robot_id: int, dbm: Database = Depends(get_dbm)) -> dict:
+def delete_robot_target(robot_id: int, dbm: DbDep) -> dict:
     return svc.set_robot_target(dbm, robot_id, None)

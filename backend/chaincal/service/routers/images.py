@@ -15,7 +15,7 @@ from ..detect import detect_image
 from ..errors import Invalid, NotFound
 from ..images import MEDIA_TYPES, crop_png, decode, preview_cache, preview_jpeg
 from ..settings import Settings
-from .deps import get_dbm, get_settings, read_upload
+from .deps import DbDep, get_settings, read_upload
 
 router = APIRouter(tags=["images"])
 ERR = {404: {"model": s.ErrorBody}, 413: {"model": s.ErrorBody}, 415: {"model": s.ErrorBody},
@@ -39,20 +39,20 @@ def _pixels(dbm: Database, row: m.Image):
 
 @router.post("/images", status_code=201, response_model=s.ImageOut, responses=ERR,
              summary="Upload an image (PNG, JPEG, TIFF, BMP; identical bytes are stored once)")
-async def upload_image(file: UploadFile = File(...), dbm: Database = Depends(get_dbm),
+async def upload_image(dbm: DbDep, file: UploadFile = File(...),
                        settings: Settings = Depends(get_settings)) -> s.ImageOut:
     data = await read_upload(file, settings)
     return await run_in_threadpool(store.upload_image, dbm, data)
 
 
 @router.get("/images/{image_id}", response_model=s.ImageOut, responses=ERR)
-def get_image(image_id: int, dbm: Database = Depends(get_dbm)) -> s.ImageOut:
+def get_image(image_id: int, dbm: DbDep) -> s.ImageOut:
     return s.ImageOut.model_validate(_image(dbm, image_id))
 
 
 @router.get("/images/{image_id}/raw", responses={200: {"content": {"image/*": {}}}, **ERR},
             summary="The image exactly as uploaded")
-def raw_image(image_id: int, dbm: Database = Depends(get_dbm)) -> Response:
+def raw_image(image_id: int, dbm: DbDep) -> Response:
     row = _image(dbm, image_id)
     with dbm.read() as db:
         data = db.scalar(select(m.Image.data).where(m.Image.id == image_id))
@@ -62,8 +62,8 @@ def raw_image(image_id: int, dbm: Database = Depends(get_dbm)) -> Response:
 
 @router.get("/images/{image_id}/preview", responses={200: {"content": {"image/jpeg": {}}}, **ERR},
             summary="A JPEG scaled down to at most `max` pixels on its longer side")
-def preview(image_id: int, max: int = Query(1600, ge=16, le=8192, description="Longer side [px]"),
-            dbm: Database = Depends(get_dbm)) -> Response:
+def preview(dbm: DbDep, image_id: int, max: int = Query(1600, ge=16, le=8192,
+            description="Longer side [px]")) -> Response:
     row = _image(dbm, image_id)
     key = (row.sha256, max)
     jpg = preview_cache.get(key)
@@ -77,11 +77,11 @@ def preview(image_id: int, max: int = Query(1600, ge=16, le=8192, description="L
 
 @router.get("/images/{image_id}/crop", responses={200: {"content": {"image/png": {}}}, **ERR},
             summary="A full-resolution region, enlarged by `scale` (nearest neighbour), as PNG")
-def crop(image_id: int, x: int = Query(..., description="Left column [px]"),
+def crop(dbm: DbDep, image_id: int, x: int = Query(..., description="Left column [px]"),
          y: int = Query(..., description="Top row [px]"),
          w: int = Query(..., gt=0, description="Width [px]"), h: int = Query(..., gt=0, description="Height [px]"),
          scale: float = Query(1.0, gt=0, le=32, description="Output pixels per image pixel"),
-         dbm: Database = Depends(get_dbm), settings: Settings = Depends(get_settings)) -> Response:
+         settings: Settings = Depends(get_settings)) -> Response:
     row = _image(dbm, image_id)
     png = crop_png(_pixels(dbm, row), x, y, w, h, scale, settings.max_crop_pixels)
     return Response(png, media_type="image/png",
@@ -90,8 +90,8 @@ def crop(image_id: int, x: int = Query(..., description="Left column [px]"),
 
 @router.get("/images/{image_id}/detections", response_model=s.ImageDetections, responses=ERR,
             summary="Plates of a session's object found in an image (detected once, then stored)")
-def image_detections(image_id: int, session_id: int = Query(...), camera: str = Query(...),
-                     dbm: Database = Depends(get_dbm)) -> s.ImageDetections:
+def image_detections(dbm: DbDep, image_id: int, session_id: int = Query(...),
+                     camera: str = Query(...)) -> s.ImageDetections:
     row = _image(dbm, image_id)
     with dbm.read() as db:
         sess = store.load_session(db, session_id)

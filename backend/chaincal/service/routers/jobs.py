@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 
-from fastapi import APIRouter, Depends, Query, Request
+from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 from sqlalchemy import select
@@ -15,7 +15,7 @@ from .. import schemas as s
 from ..db import Database
 from ..errors import NotFound
 from ..jobs import enqueue_run, job_out
-from .deps import get_dbm, notify_workers
+from .deps import DbDep, notify_workers
 
 router = APIRouter(tags=["jobs"])
 ERR = {404: {"model": s.ErrorBody}, 409: {"model": s.ErrorBody}}
@@ -24,7 +24,7 @@ ERR = {404: {"model": s.ErrorBody}, 409: {"model": s.ErrorBody}}
 @router.post("/sessions/{session_id}/run", status_code=202, response_model=s.JobCreated, responses=ERR,
              summary="Queue a pipeline run of the session (409 listing what is missing); while a run "
                      "of the session is queued or running, answers with that job (created: false)")
-def run_session(session_id: int, request: Request, dbm: Database = Depends(get_dbm)) -> s.JobCreated:
+def run_session(session_id: int, request: Request, dbm: DbDep) -> s.JobCreated:
     job, created = enqueue_run(dbm, session_id)
     if created:
         notify_workers(request)
@@ -32,9 +32,8 @@ def run_session(session_id: int, request: Request, dbm: Database = Depends(get_d
 
 
 @router.get("/jobs", response_model=list[s.JobOut], summary="List jobs, newest first")
-def list_jobs(state: s.JobState | None = Query(None), session_id: int | None = Query(None),
-              limit: int = Query(100, ge=1, le=1000),
-              dbm: Database = Depends(get_dbm)) -> list[s.JobOut]:
+def list_jobs(dbm: DbDep, state: s.JobState | None = Query(None), session_id: int | None = Query(None),
+              limit: int = Query(100, ge=1, le=1000)) -> list[s.JobOut]:
     with dbm.read() as db:
         q = select(m.Job).order_by(m.Job.id.desc()).limit(limit)
         if state:
@@ -54,7 +53,7 @@ def _get_job(dbm: Database, job_id: int) -> s.JobOut:
 
 @router.get("/jobs/{job_id}", response_model=s.JobOut, responses=ERR,
             summary="State (queued, running, succeeded, failed), progress 0..1, message, error")
-def get_job(job_id: int, dbm: Database = Depends(get_dbm)) -> s.JobOut:
+def get_job(job_id: int, dbm: DbDep) -> s.JobOut:
     return _get_job(dbm, job_id)
 
 
@@ -63,8 +62,7 @@ def get_job(job_id: int, dbm: Database = Depends(get_dbm)) -> s.JobOut:
           "description": "`event: progress` with the job as JSON whenever it changes; a final "
                          "`event: done` when it succeeded or failed"}, **ERR},
             summary="Progress of a job as server-sent events")
-async def job_events(job_id: int, request: Request, interval: float = Query(0.25, ge=0.05, le=5),
-                     dbm: Database = Depends(get_dbm)):
+async def job_events(dbm: DbDep, job_id: int, request: Request, interval: float = Query(0.25, ge=0.05, le=5)):
     first = await run_in_threadpool(_get_job, dbm, job_id)  # 404 before the stream starts
 
     async def stream():

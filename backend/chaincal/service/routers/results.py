@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import json
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Query
 from sqlalchemy import select
 
 from .. import models as m
 from .. import schemas as s
-from ..db import Database
 from ..errors import NotFound
 from ..store import load_session
-from ..views import result_summary
-from .deps import get_dbm
+from ..presenters import result_summary
+from .deps import DbDep
 
 router = APIRouter(tags=["results"])
 ERR = {404: {"model": s.ErrorBody}}
@@ -25,7 +24,7 @@ def _document(row: m.Result) -> s.ResultDocument:
 
 @router.get("/sessions/{session_id}/result", response_model=s.ResultDocument, responses=ERR,
             summary="The latest chaincal-result/1 document of the session")
-def latest_result(session_id: int, dbm: Database = Depends(get_dbm)) -> s.ResultDocument:
+def latest_result(session_id: int, dbm: DbDep) -> s.ResultDocument:
     with dbm.read() as db:
         load_session(db, session_id)
         row = db.scalar(select(m.Result).where(m.Result.session_id == session_id)
@@ -38,7 +37,7 @@ def latest_result(session_id: int, dbm: Database = Depends(get_dbm)) -> s.Result
 
 @router.get("/sessions/{session_id}/results", response_model=list[s.ResultSummary], responses=ERR,
             summary="Every result of the session, oldest first (results are never overwritten)")
-def session_results(session_id: int, dbm: Database = Depends(get_dbm)) -> list[s.ResultSummary]:
+def session_results(session_id: int, dbm: DbDep) -> list[s.ResultSummary]:
     with dbm.read() as db:
         load_session(db, session_id)
         fin = set(db.scalars(select(m.Finalisation.result_id)))
@@ -47,9 +46,8 @@ def session_results(session_id: int, dbm: Database = Depends(get_dbm)) -> list[s
 
 
 @router.get("/results", response_model=list[s.ResultSummary], summary="List results, newest first")
-def list_results(session_id: int | None = Query(None), robot_id: int | None = Query(None),
-                 finalised: bool | None = Query(None), limit: int = Query(200, ge=1, le=1000),
-                 dbm: Database = Depends(get_dbm)) -> list[s.ResultSummary]:
+def list_results(dbm: DbDep, session_id: int | None = Query(None), robot_id: int | None = Query(None),
+                 finalised: bool | None = Query(None), limit: int = Query(200, ge=1, le=1000)) -> list[s.ResultSummary]:
     with dbm.read() as db:
         fin = set(db.scalars(select(m.Finalisation.result_id)))
         q = select(m.Result).order_by(m.Result.id.desc())
@@ -65,7 +63,7 @@ def list_results(session_id: int | None = Query(None), robot_id: int | None = Qu
 
 @router.get("/results/{result_id}", response_model=s.ResultDocument, responses=ERR,
             summary="One chaincal-result/1 document")
-def get_result(result_id: int, dbm: Database = Depends(get_dbm)) -> s.ResultDocument:
+def get_result(result_id: int, dbm: DbDep) -> s.ResultDocument:
     with dbm.read() as db:
         row = db.get(m.Result, result_id)
         if row is None:

@@ -18,11 +18,12 @@ from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
 from ... import studies as st
+from ...report import study_report as make_report
 from .. import schemas as s
 from ..db import Database
 from ..errors import NotFound
 from ..store import create_study, delete_study, list_studies, study_inputs
-from .deps import get_dbm
+from .deps import DbDep
 
 router = APIRouter(tags=["studies"])
 ERR = {404: {"model": s.ErrorBody}, 409: {"model": s.ErrorBody}, 422: {"model": s.ErrorBody}}
@@ -74,24 +75,24 @@ def _study(dbm: Database, study_id: int) -> tuple[tuple, dict]:
 @router.post("/studies", response_model=s.StudyCreated, status_code=201, responses=ERR,
              summary="Create a study: named groups of results or sessions, each with an optional "
                      "evaluation session")
-def post_study(body: s.StudyCreate, dbm: Database = Depends(get_dbm)) -> s.StudyCreated:
+def post_study(body: s.StudyCreate, dbm: DbDep) -> s.StudyCreated:
     sid = create_study(dbm, body)
     return s.StudyCreated(id=sid, url=f"/api/studies/{sid}")
 
 
 @router.get("/studies", response_model=list[s.StudySummary], summary="List studies")
-def get_studies(dbm: Database = Depends(get_dbm)) -> list[s.StudySummary]:
+def get_studies(dbm: DbDep) -> list[s.StudySummary]:
     return list_studies(dbm)
 
 
 @router.get("/studies/{study_id}", responses=ERR,
             summary="The computed chaincal-study/1 document (precision and accuracy tables, scatters)")
-def get_study(study_id: int, dbm: Database = Depends(get_dbm)) -> dict:
+def get_study(study_id: int, dbm: DbDep) -> dict:
     return study_document(dbm, study_id)
 
 
 @router.delete("/studies/{study_id}", status_code=204, responses=ERR, summary="Delete a study")
-def remove_study(study_id: int, dbm: Database = Depends(get_dbm)) -> Response:
+def remove_study(study_id: int, dbm: DbDep) -> Response:
     delete_study(dbm, study_id)
     return Response(status_code=204)
 
@@ -101,7 +102,7 @@ MEDIA = {"svg": "image/svg+xml", "png": "image/png", "pdf": "application/pdf"}
 
 @router.get("/studies/{study_id}/plots/{plot}.{fmt}", responses=ERR,
             summary="Precision (deviation scatter) or accuracy (offset scatter) plot as SVG, PNG or PDF")
-def study_plot(study_id: int, plot: str, fmt: str, dbm: Database = Depends(get_dbm)) -> Response:
+def study_plot(study_id: int, plot: str, fmt: str, dbm: DbDep) -> Response:
     if plot not in ("precision", "accuracy"):
         raise NotFound(f"no plot {plot!r}; use precision or accuracy", field="plot")
     if fmt not in MEDIA:
@@ -117,8 +118,7 @@ def study_plot(study_id: int, plot: str, fmt: str, dbm: Database = Depends(get_d
 
 
 @router.get("/studies/{study_id}/report.pdf", responses=ERR, summary="PDF report of the study")
-def study_report(study_id: int, dbm: Database = Depends(get_dbm)) -> Response:
-    from ...report import study_report as make_report
+def study_report(study_id: int, dbm: DbDep) -> Response:
 
     key, doc = _study(dbm, study_id)
     pdf = _cache(("report",) + key, lambda: make_report(doc, extra={"study id": study_id}))

@@ -18,9 +18,8 @@ from sqlalchemy import select
 from .. import audit, auth
 from .. import models as m
 from .. import schemas as s
-from ..db import Database
 from ..settings import Settings
-from .deps import get_dbm, get_settings
+from .deps import DbDep, get_settings
 
 router = APIRouter(tags=["accounts"])
 ERR = {401: {"model": s.ErrorBody}, 403: {"model": s.ErrorBody}, 404: {"model": s.ErrorBody},
@@ -128,7 +127,7 @@ def _secure(request: Request) -> bool:
 # --- login --------------------------------------------------------------------------------
 @router.post("/auth/login", response_model=Me, responses={401: {"model": s.ErrorBody}, 429: {"model": s.ErrorBody}},
              summary="Log in a browser: sets the http-only session cookie; answers with the CSRF token")
-def do_login(body: LoginIn, request: Request, response: Response, dbm: Database = Depends(get_dbm),
+def do_login(body: LoginIn, request: Request, response: Response, dbm: DbDep,
              settings: Settings = Depends(get_settings)) -> Me:
     u, secret, csrf, expires = auth.login(dbm, body.name, body.password, settings.session_hours,
                                           _client(request))
@@ -144,7 +143,7 @@ def do_login(body: LoginIn, request: Request, response: Response, dbm: Database 
 
 
 @router.post("/auth/logout", status_code=204, summary="End the browser login (clears the cookies)")
-def do_logout(request: Request, dbm: Database = Depends(get_dbm)) -> Response:
+def do_logout(request: Request, dbm: DbDep) -> Response:
     auth.logout(dbm, request.cookies.get(auth.SESSION_COOKIE))
     r = Response(status_code=204)
     r.delete_cookie(auth.SESSION_COOKIE, path="/", secure=_secure(request), httponly=True, samesite="strict")
@@ -163,7 +162,7 @@ def me(request: Request) -> Me:
 
 @router.put("/auth/password", status_code=204, responses={**ERR, 429: {"model": s.ErrorBody}},
             summary="Change one's own password (browser login); ends one's other logins")
-def change_password(body: PasswordIn, request: Request, dbm: Database = Depends(get_dbm)) -> Response:
+def change_password(body: PasswordIn, request: Request, dbm: DbDep) -> Response:
     p = auth.principal_of(request)
     if p is None or p.user_id is None:
         raise auth.Forbidden("only a logged-in user can change a password; tokens and the local "
@@ -174,41 +173,41 @@ def change_password(body: PasswordIn, request: Request, dbm: Database = Depends(
 
 # --- users (admin) ------------------------------------------------------------------------
 @router.get("/users", response_model=list[UserOut], responses=ERR, summary="Accounts (admin)")
-def list_users(dbm: Database = Depends(get_dbm)) -> list[UserOut]:
+def list_users(dbm: DbDep) -> list[UserOut]:
     with dbm.read() as db:
         return [UserOut.model_validate(u) for u in db.scalars(select(m.User).order_by(m.User.id))]
 
 
 @router.post("/users", status_code=201, response_model=UserOut, responses=ERR, summary="Add an account (admin)")
-async def add_user(body: UserIn, dbm: Database = Depends(get_dbm)) -> UserOut:
+async def add_user(body: UserIn, dbm: DbDep) -> UserOut:
     u = await run_in_threadpool(auth.create_user, dbm, body.name, body.role, body.password)
     return UserOut.model_validate(u)
 
 
 @router.patch("/users/{user_id}", response_model=UserOut, responses=ERR,
               summary="Change role, password or disabled (admin); the last admin stays")
-async def patch_user(user_id: int, body: UserPatch, dbm: Database = Depends(get_dbm)) -> UserOut:
+async def patch_user(user_id: int, body: UserPatch, dbm: DbDep) -> UserOut:
     u = await run_in_threadpool(lambda: auth.update_user(dbm, user_id=user_id, role=body.role,
                                                          password=body.password, disabled=body.disabled))
     return UserOut.model_validate(u)
 
 
 @router.delete("/users/{user_id}", status_code=204, responses=ERR, summary="Remove an account (admin)")
-def remove_user(user_id: int, dbm: Database = Depends(get_dbm)) -> Response:
+def remove_user(user_id: int, dbm: DbDep) -> Response:
     auth.delete_user(dbm, user_id=user_id)
     return Response(status_code=204)
 
 
 # --- tokens (admin) -----------------------------------------------------------------------
 @router.get("/tokens", response_model=list[TokenOut], responses=ERR, summary="API tokens (admin; no secrets)")
-def list_tokens(dbm: Database = Depends(get_dbm)) -> list[TokenOut]:
+def list_tokens(dbm: DbDep) -> list[TokenOut]:
     with dbm.read() as db:
         return [TokenOut.model_validate(t) for t in db.scalars(select(m.ApiToken).order_by(m.ApiToken.id))]
 
 
 @router.post("/tokens", status_code=201, response_model=TokenIssued, responses=ERR,
              summary="Issue an API token for a robot or script (admin); the secret is shown once")
-def new_token(body: TokenIn, request: Request, dbm: Database = Depends(get_dbm)) -> TokenIssued:
+def new_token(body: TokenIn, request: Request, dbm: DbDep) -> TokenIssued:
     p = auth.principal_of(request)
     t, secret = auth.issue_token(dbm, body.name, body.role, p.actor if p else None, issuer=p)
     return TokenIssued(**TokenOut.model_validate(t).model_dump(), token=secret)
@@ -216,7 +215,7 @@ def new_token(body: TokenIn, request: Request, dbm: Database = Depends(get_dbm))
 
 @router.delete("/tokens/{token_id}", status_code=204, responses=ERR,
                summary="Revoke an API token (admin); refused from the next request on")
-def delete_token(token_id: int, dbm: Database = Depends(get_dbm)) -> Response:
+def delete_token(token_id: int, dbm: DbDep) -> Response:
     auth.revoke_token(dbm, token_id=token_id)
     return Response(status_code=204)
 
@@ -225,14 +224,14 @@ def delete_token(token_id: int, dbm: Database = Depends(get_dbm)) -> Response:
 @router.get("/sessions/{session_id}/audit", response_model=list[AuditOut], responses=ERR,
             summary="Who changed the session (and its calibration object), what and when; jobs, "
                     "results and the sign-off")
-def session_audit(session_id: int, dbm: Database = Depends(get_dbm)) -> list[AuditOut]:
+def session_audit(session_id: int, dbm: DbDep) -> list[AuditOut]:
     return [AuditOut(**e) for e in audit.session_trail(dbm, session_id)]
 
 
 @router.get("/audit", response_model=list[AuditOut], responses=ERR,
             summary="The site's audit trail, newest first (admin)")
-def site_audit(actor: str | None = Query(None), session_id: int | None = Query(None),
-               limit: int = Query(200, ge=1, le=5000), dbm: Database = Depends(get_dbm)) -> list[AuditOut]:
+def site_audit(dbm: DbDep, actor: str | None = Query(None), session_id: int | None = Query(None),
+               limit: int = Query(200, ge=1, le=5000)) -> list[AuditOut]:
     with dbm.read() as db:
         q = select(m.AuditEvent).order_by(m.AuditEvent.id.desc()).limit(limit)
         if actor is not None:

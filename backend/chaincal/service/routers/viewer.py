@@ -79,7 +79,7 @@ async def viewer_page(session_id: int, path: str, request: Request) -> Response:
 
 
 async def _relay(websocket: WebSocket, session_id: int) -> None:
-    import websockets
+    import websockets  # deferred: websockets only for the 3D viewer's relay
 
     pool = pool_of(websocket.app)
     try:

@@ -11,7 +11,6 @@ name is re-exported here, so callers keep importing ``from .store import X``.
 """
 
 from .common import (  # noqa: F401
-    _naive,
     add_reading,
     camera_row,
     canonical_json,
@@ -36,14 +35,11 @@ from .common import (  # noqa: F401
     to_mm,
 )
 from .assemble import (  # noqa: F401
-    _completeness,
     assemble_bundle,
     bundle_of,
     completeness,
 )
 from .transfer import (  # noqa: F401
-    _image_fields,
-    _text_or_none,
     check_zip,
     export_bundle,
     import_bundle,
@@ -51,8 +47,6 @@ from .transfer import (  # noqa: F401
     write_bundle_zip,
 )
 from .sessions import (  # noqa: F401
-    _clone_object,
-    _copy_reading,
     add_camera,
     create_session,
     finalise_session,
@@ -60,14 +54,6 @@ from .sessions import (  # noqa: F401
     update_session,
 )
 from .inputs import (  # noqa: F401
-    _camera_for,
-    _check_dims,
-    _delete_positioned,
-    _ensure_object_camera,
-    _filename,
-    _image_for,
-    _plate_keys,
-    _pose_doc,
     add_capture,
     add_chain_link,
     add_heading_reading,
@@ -79,8 +65,8 @@ from .inputs import (  # noqa: F401
     delete_shot,
     delete_stereo_image,
     delete_tracker_nest,
+    patch_capture,
     patch_shot,
-    set_capture_pose,
     prepare_capture,
     prepare_chain_link,
     prepare_stereo_image,
@@ -100,7 +86,6 @@ from .results import (  # noqa: F401
     result_context,
 )
 from .studies import (  # noqa: F401
-    _label,
     create_study,
     delete_study,
     list_studies,

@@ -117,7 +117,6 @@ def imported_settings(sess: m.CalibrationSession, key: str = "settings") -> dict
     """The ``settings`` block (robot size, minimum plate corners, solution, plate_scale) of an
     imported session.json (or its block ``key``, e.g. the measured ``plate_scale``), kept through
     edits and revisions; None without one."""
-    import json
 
     raw = sess.imported_session_json
     if not raw:

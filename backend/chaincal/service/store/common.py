@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import hashlib
 import json
-from datetime import UTC
 from collections.abc import Iterable
-from pathlib import PurePosixPath
+from datetime import UTC
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 from sqlalchemy import func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload, undefer
 
-from ...bundle import (IMAGE_SUFFIXES, CameraSpec)
+from ...bundle import IMAGE_SUFFIXES, CameraSpec
 from ...targets import PlateSpec
 from .. import models as m
 from .. import schemas as s
@@ -63,9 +63,6 @@ def naive_utc(dt):
     return dt.astimezone(UTC).replace(tzinfo=None) if dt.tzinfo else dt
 
 
-_naive = naive_utc
-
-
 def check_filename(name: str, field: str) -> str:
     """A safe relative image path inside a bundle, or a 422 naming ``field``."""
     p = PurePosixPath(name.replace("\\", "/"))
@@ -103,7 +100,6 @@ def store_image_file(db: Session, info: ImageInfo, path) -> tuple[int, bool]:
     was inserted. On SQLite the bytes are streamed into the row 1 MB at a time (incremental blob
     I/O), so a 192 MB image costs no 192 MB of memory (a plain insert holds three copies: the
     bytes, the bound parameter, the record); other stores get the bytes in one piece."""
-    from pathlib import Path
 
     if db.get_bind().dialect.name != "sqlite":
         row, created = store_image(db, info, Path(path).read_bytes())
@@ -189,7 +185,7 @@ def add_reading(db: Session, *, role: str, point_name: str, value, units: str,
     row = m.TrackerReading(object_id=object_id, session_id=session_id, role=role,
                            point_name=point_name, value=[float(v) for v in value], units=units,
                            x_mm=mm[0], y_mm=mm[1], z_mm=mm[2], imu_yaw_deg=imu_yaw_deg,
-                           measured_at=_naive(measured_at))
+                           measured_at=naive_utc(measured_at))
     db.add(row)
     db.flush()
     return row

@@ -302,9 +302,9 @@ def _pose_reading(db: Session, sess: m.CalibrationSession, p: s.PoseIn, role: st
                        measured_at=p.measured_at, session_id=sess.id).id
 
 
-def set_capture_pose(dbm: Database, session_id: int, index: int, body: s.CapturePatch,
-                     expected_id: int | None = None) -> None:
-    """Replace the robot pose of a stored capture (a new tracker reading row; the old one stays)."""
+def patch_capture(dbm: Database, session_id: int, index: int, body: s.CapturePatch,
+                  expected_id: int | None = None) -> None:
+    """Correct a stored capture's robot pose (a new tracker reading row; the old one stays)."""
     with dbm.write() as db:
         sess = load_session_for_write(db, session_id)
         ensure_editable(db, sess)

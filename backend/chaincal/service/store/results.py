@@ -7,7 +7,7 @@ import json
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from ...bundle import (Bundle, parse_session)
+from ...bundle import Bundle, ImageSource, parse_session
 from ...errors import ChaincalError
 from .. import models as m
 from ..db import Database
@@ -46,7 +46,6 @@ class ResultContext:
 
 def image_source(dbm: Database, image_map: dict[str, int]):
     """An :class:`~chaincal.bundle.ImageSource` over image blobs of the store (bundle path -> id)."""
-    from ...bundle import ImageSource
 
     def fetch(name: str) -> bytes:
         if name not in image_map:

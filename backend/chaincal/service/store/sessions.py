@@ -8,6 +8,7 @@ import unicodedata
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from ...checks import failing
 from .. import models as m
 from .. import schemas as s
 from ..db import Database
@@ -191,7 +192,6 @@ def visible_text(text: str | None) -> str | None:
 
 def failing_checks(document: str | dict) -> list[dict]:
     """The failing checks of a stored result document (older results have none)."""
-    from ...checks import failing
 
     doc = json.loads(document) if isinstance(document, str) else document
     checks = doc.get("checks") if isinstance(doc, dict) else None

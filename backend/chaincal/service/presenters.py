@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import json
+
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from ..targets import PlateSpec
 from . import models as m
 from . import schemas as s
+from .detect import detection_out
 from .figures import figures_of, listed
 from .jobs import job_out
 from .listing import session_summaries
@@ -42,9 +45,8 @@ def stored_detections(db: Session, image_id: int, camera: m.Camera | None, camer
         m.Detection.image_id == image_id, m.Detection.camera_id == camera.id))}
     if any(p.id not in rows for p in plates.values()):
         return None
-    from .detect import _out
 
-    dets = [_out(rows[p.id], k, PlateSpec.model_validate(p.spec)) for k, p in plates.items()
+    dets = [detection_out(rows[p.id], k, PlateSpec.model_validate(p.spec)) for k, p in plates.items()
             if rows[p.id].n_corners > 0]
     ok = {d.plate for d in dets if d.pose_ok}
     return s.ImageDetections(image_id=image_id, camera=camera_key, expected=expected,
@@ -108,7 +110,6 @@ def result_figures(db: Session, res: m.Result | None) -> s.ResultFigures | None:
         return None
     if res.id in _FIGURES:
         return _FIGURES[res.id]
-    import json
 
     try:
         doc = json.loads(res.document)
