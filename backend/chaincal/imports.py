@@ -383,8 +383,6 @@ def read_halcon_camera(text: str | bytes, file: str = "camera.dat", n_dist: int 
 # OpenCV FileStorage and ROS camera_info
 # --------------------------------------------------------------------------------------------
 def _validate_spec(spec: dict, file: str) -> dict:
-
-
     try:
         return CameraSpec.model_validate(spec).model_dump()
     except ValidationError as e:

@@ -82,8 +82,6 @@ class ImageResiduals:
 
 
 def _downscaled_gray(img: np.ndarray) -> np.ndarray:
-
-
     g = to_gray8(img)
     s = DRAW_PX / max(g.shape[:2])
     if s < 1:

@@ -107,7 +107,6 @@ def fill_demo(dbm: Database, scale: float = 0.25, captures: int = 3, shots: int 
 
 
 def _demo_study(dbm: Database, ids: list[int], scenes: list[str], echo) -> None:
-
     groups = [s.StudyGroupIn(name=f"Scene {sc}", evaluation_session_id=ids[0] if shots_ok else None,
                              members=[s.StudyMemberIn(session_id=i) for i, x in zip(ids, scenes) if x == sc])
               for sc in ("A", "B") for shots_ok in [_has_shots(dbm, ids[0])]

@@ -36,7 +36,6 @@ def figures_of(doc: Any) -> dict | None:
         else the first warning, else None); ``version`` (:data:`FIGURES_VERSION`).
     """
 
-
     try:
         H = np.asarray(doc["H_ccs_rcs"], float)
         conv = pose_convention(H)

@@ -113,8 +113,6 @@ def report_guidance(dbm: Database, session_id: int, up_to_result: int) -> dict:
     """``{"history", "target"}`` for the calibration report: the sigma of every result of the
     session up to ``up_to_result`` (oldest first) and the session's effective target."""
 
-
-
     with dbm.read() as db:
         sess = load_session(db, session_id)
         target = effective_target(sess)

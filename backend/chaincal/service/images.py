@@ -51,7 +51,6 @@ def _looks_truncated(fmt: str, data: bytes) -> bool:
 
 
 def _limits() -> tuple[int, int]:
-
     st = Settings()
     return st.max_image_pixels, st.max_image_bytes
 

@@ -214,7 +214,6 @@ class _Heartbeat(threading.Thread):
 def run_job(dbm: Database, job_id: int, wid: str, attempt: int) -> None:
     """Execute one claimed job: decode each image once, run the pipeline, store the result."""
 
-
     with dbm.read() as db:
         job = db.get(m.Job, job_id)
         raw = job.session_json.encode()

@@ -231,7 +231,6 @@ def _open(args, write: bool = True, *, create: bool = False) -> Database:
 
 
 def _read_password(args) -> str:
-
     if getattr(args, "password_stdin", False):
         pw = sys.stdin.readline().rstrip("\r\n")
     else:
@@ -246,7 +245,6 @@ def _read_password(args) -> str:
 def _service_errors(fn):
     """Run a command, turning service refusals into one-line CLI errors (exit 2)."""
 
-
     @functools.wraps(fn)
     def wrapper(args):
         try:
@@ -258,7 +256,6 @@ def _service_errors(fn):
 
 @_service_errors
 def cmd_user(args) -> int:
-
     from . import auth, audit  # deferred: the maintenance commands' --help loads no FastAPI (store, auth, audit)
 
     settings = _settings(args)
@@ -307,7 +304,6 @@ def cmd_user(args) -> int:
 
 @_service_errors
 def cmd_token(args) -> int:
-
     from . import auth, audit  # deferred: the maintenance commands' --help loads no FastAPI (store, auth, audit)
 
     dbm = _open(args, write=args.action != "list")
@@ -401,7 +397,6 @@ def cmd_restore(args) -> int:
 
 
 def cmd_check(args) -> int:
-
     settings = _settings(args)
     sqlite = settings.url.startswith("sqlite")
     require_store(settings, args.data)
@@ -427,7 +422,6 @@ def cmd_check(args) -> int:
 
 def cmd_jobs(args) -> int:
     """The newest jobs with their state, and why each failed one failed (read-only)."""
-
 
     settings = _settings(args)
     require_store(settings, args.data)

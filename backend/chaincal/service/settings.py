@@ -128,7 +128,6 @@ def settings_from_args(args) -> Settings:
     """Settings from the environment, with ``args.data`` (``--data DIR``) overriding the data
     directory; a bad value raises :class:`chaincal.errors.ChaincalError` naming the variable."""
 
-
     kw = {}
     if getattr(args, "data", None):
         kw["data_dir"] = Path(args.data)

@@ -238,7 +238,6 @@ class ViewerPool:
         """Point the initial camera of new clients at the plates and cameras, as the exported
         page (:func:`chaincal.scene3d.scene_view`; the labels are laid out for that view)."""
 
-
         try:
             view = scene_view(ctx.bundle, ctx.document)
         except Exception:  # pragma: no cover - a default view is fine

@@ -26,7 +26,6 @@ def _get(db, model, id_, field, what):
 
 @router.get("/health", response_model=s.Health, summary="Liveness, version and database revision")
 def health(request: Request, dbm: DbDep) -> s.Health:
-
     pool = getattr(request.app.state, "pool", None)
     return s.Health(status="ok", version=__version__, database=dbm.engine.url.get_backend_name(),
                     revision=current_revision(dbm.settings), workers=pool.n if pool else 0)

@@ -72,7 +72,6 @@ def _evaluation(ctx: ResultContext) -> dict:
 
 
 def _report(ctx: ResultContext, q: dict):
-
     sign_off = {"session_id": ctx.session_id, "result_id": ctx.result_id,
                 **sign_off_people(q["dbm"], ctx.session_id, ctx.job_id)}
     pdf = calibration_report(ctx.document, ctx.bundle, sign_off=sign_off,
@@ -82,7 +81,6 @@ def _report(ctx: ResultContext, q: dict):
 
 
 def _scene(ctx: ResultContext, q: dict):
-
     if ctx.bundle is None:
         raise NotFound(f"the inputs of result {ctx.result_id} are no longer stored; no 3D scene",
                        field="result_id")

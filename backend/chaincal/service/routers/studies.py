@@ -119,7 +119,6 @@ def study_plot(study_id: int, plot: str, fmt: str, dbm: DbDep) -> Response:
 
 @router.get("/studies/{study_id}/report.pdf", responses=ERR, summary="PDF report of the study")
 def study_report(study_id: int, dbm: DbDep) -> Response:
-
     key, doc = _study(dbm, study_id)
     pdf = _cache(("report",) + key, lambda: make_report(doc, extra={"study id": study_id}))
     slug = "".join(ch if ch.isascii() and ch.isalnum() or ch in "-_" else "_" for ch in doc.get("name") or "study")[:80]
