@@ -1,4 +1,4 @@
-// End-to-end (issue 11): the wizard as an operator's tool, against a real `chaincal serve` in
+// End-to-end (the operator scenario): the wizard as an operator's tool, against a real `chaincal serve` in
 // Debian's Chromium. One operator scenario runs at 1024×768 and again at 768×1024, each on its own
 // session imported from a simulated Scene A bundle (3 captures, 2 evaluation shots with images).
 // Each problem of the issue is reproduced and the corrected behaviour asserted against the
@@ -382,7 +382,7 @@ async function operatorScenario(t, { width, height }) {
     await waitForScreen('nests');
     // (A hash change from the previous session's page: wait for this session's state.)
     await page.waitForFunction(() => document.querySelector('[data-testid=nests-sync]')?.getAttribute('data-state') === 'stored');
-    // Capture 2's heading 5° off (issue 10's slip), then a double tap on Run: one job.
+    // Capture 2's heading 5° off (an operator slip the heading check names), then a double tap on Run: one job.
     const cap = (await api(`/api/sessions/${revA}`)).captures[1].robot_pose;
     await api(`/api/sessions/${revA}/captures/1`, {
       method: 'PATCH', headers: { 'Content-Type': 'application/json' },
