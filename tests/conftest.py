@@ -17,7 +17,7 @@ def pytest_sessionstart(session):
     from sqlalchemy import create_engine, text
     from sqlalchemy.pool import NullPool
 
-    from test_service_support import PG_ADMIN_URL
+    from support.service import PG_ADMIN_URL
 
     engine = create_engine(PG_ADMIN_URL, poolclass=NullPool)
     try:

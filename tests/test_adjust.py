@@ -14,7 +14,7 @@ from chaincal.bundle import Bundle, load_bundle
 from chaincal.geometry import pose_difference
 from chaincal.pipeline import PipelineSettings, run_pipeline
 from chaincal.planner import evaluate_design, monte_carlo_runs, synthesize
-from synth import make_synthetic
+from support.synth import make_synthetic
 
 SEEDS = range(10)
 

@@ -16,7 +16,7 @@ from chaincal.adjust.solve import build_problem
 from chaincal.geometry import pose_difference
 from chaincal.pipeline import PipelineSettings, run_pipeline
 from chaincal.planner import synthesize
-from synth import make_synthetic
+from support.synth import make_synthetic
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import pytest
-from test_service_support import server_fixture, simulated, wait_job
+from support.service import server_fixture, simulated, wait_job
 
 pytestmark = pytest.mark.timeout(600)
 

@@ -16,7 +16,7 @@ from chaincal import budget_groups as bg
 from chaincal.checks import Check, capture_checks, CheckSettings, capture_sigmas, failing, lever_arm_checks
 from chaincal.geometry import Rz_deg, inv_H, make_H
 from chaincal.pipeline import run_pipeline
-from test_service_support import simulated
+from support.service import simulated
 
 pytestmark = pytest.mark.timeout(600)
 

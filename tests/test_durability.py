@@ -19,9 +19,10 @@ import httpx
 import numpy as np
 import pytest
 
-from test_service_support import (PY, ROOT, STORE, Server, backup_rows, cli, free_port, simulated,
+from support.service import (PY, ROOT, STORE, Server, backup_rows, cli, free_port, simulated,
                                   sqlite_only, store_check, store_engine, store_settings, wait_job,
                                   zip_folder)
+from support.durability import hammer, noise_png, tmpfs
 
 pytestmark = pytest.mark.timeout(300)
 ITERATIONS = 3
@@ -32,36 +33,6 @@ def check(data: Path):
     rep = store_check(data)
     assert rep.ok, (rep.integrity, rep.problems)
     return rep
-
-
-def noise_png(seed: int, w: int = 480, h: int = 360) -> bytes:
-    rng = np.random.default_rng(seed)
-    return cv2.imencode(".png", rng.integers(0, 256, (h, w), np.uint8), [cv2.IMWRITE_PNG_COMPRESSION, 1])[1].tobytes()
-
-
-def hammer(srv: Server, n_threads: int, make_request, acks: list, stop: threading.Event) -> list[threading.Thread]:
-    """Threads sending requests until ``stop`` or the server dies; ``make_request(c, k)`` returns
-    an acknowledgement to keep (or None)."""
-    lock = threading.Lock()
-    counter = iter(range(10**9))
-
-    def run():
-        with httpx.Client(base_url=srv.url, timeout=60) as c:
-            while not stop.is_set():
-                with lock:
-                    k = next(counter)
-                try:
-                    ack = make_request(c, k)
-                except httpx.HTTPError:
-                    return  # the server was killed
-                if ack is not None:
-                    with lock:
-                        acks.append(ack)
-
-    threads = [threading.Thread(target=run, daemon=True) for _ in range(n_threads)]
-    for t in threads:
-        t.start()
-    return threads
 
 
 def kill_after(srv: Server, threads, stop: threading.Event, seconds: float) -> None:
@@ -208,19 +179,6 @@ def test_check_finds_a_corrupted_image(tmp_path):
     engine.dispose()
     out = cli(settings.data_dir, "check", timeout=60)
     assert out.returncode == 1 and f"image {iid}" in out.stdout and "SHA-256" in out.stdout
-
-
-@contextlib.contextmanager
-def tmpfs(path: Path, size_mb: int):
-    path.mkdir(parents=True, exist_ok=True)
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", str(path)],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here ({r.stderr.strip()})")
-    try:
-        yield path
-    finally:
-        subprocess.run(["umount", "-l", str(path)], capture_output=True)
 
 
 @sqlite_only  # on PostgreSQL the store is not in the data directory

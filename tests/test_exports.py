@@ -18,21 +18,8 @@ import yaml
 from chaincal import exports, imports
 from chaincal.conventions import pose_conventions
 from chaincal.geometry import inv_H, make_H
-
-
-def _Rx(a):
-    a = math.radians(a)
-    return np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
-
-
-def _Ry(a):
-    a = math.radians(a)
-    return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
-
-
-def _Rz(a):
-    a = math.radians(a)
-    return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+from support.exports import (ABC, DIVISION_DAT, EVIL_CSV, EVIL_SHELL, EVIL_XML, Rx, Ry, Rz, expected_pose,
+                             pose_file, run_static_tf_script)
 
 
 # camera looking forward along RCS x, slightly down; a realistic mount
@@ -88,7 +75,7 @@ def test_ros2_static_transform_command(result):
 def _urdf_origin_check(origin):
     xyz = np.array(origin.get("xyz").split(), float)
     roll, pitch, yaw = np.array(origin.get("rpy").split(), float)
-    R = _Rz(math.degrees(yaw)) @ _Ry(math.degrees(pitch)) @ _Rx(math.degrees(roll))  # URDF convention
+    R = Rz(math.degrees(yaw)) @ Ry(math.degrees(pitch)) @ Rx(math.degrees(roll))  # URDF convention
     np.testing.assert_allclose(R, H_RCS_CCS[:3, :3], atol=1e-12)
     np.testing.assert_allclose(xyz * 1000, H_RCS_CCS[:3, 3], atol=1e-9)
 
@@ -130,52 +117,10 @@ def test_urdf_joint_snippet_is_named_as_one(result):
         exports.urdf_joint(result, 'a" type="floating')
 
 
-# --------------------------------------------------------------------------------------------
-# HALCON poses: every create_pose type code (MVTec's table: rotation 0 gba, 2 abg, 4 rodriguez;
-# +8 R(p-T); +1 coordinate_system), expected matrices written out by hand
-# --------------------------------------------------------------------------------------------
-ABC = (10.0, 20.0, 30.0)          # degrees (gba, abg)
-RODRIGUEZ = (0.1, -0.2, 0.3)      # axis * tan(angle / 2)
-T_M = (0.1, -0.05, 1.2)           # metres
-
-
-def _rodrigues_hand(v):
-    """R about v/|v| by the angle 2 atan(|v|): Rodrigues' formula I + sin K + (1 - cos) K^2."""
-    v = np.asarray(v, float)
-    n = np.linalg.norm(v)
-    k = v / n
-    th = 2.0 * math.atan(n)
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
-
-
-def _expected(code):
-    a, b, c = ABC
-    s = -1.0 if code & 1 else 1.0  # coordinate_system: the rotation parameters change sign
-    rot = code & 6
-    if rot == 0:    # gba
-        R, r = _Rx(s * a) @ _Ry(s * b) @ _Rz(s * c), ABC
-    elif rot == 2:  # abg
-        R, r = _Rz(s * c) @ _Ry(s * b) @ _Rx(s * a), ABC
-    else:           # rodriguez
-        R, r = _rodrigues_hand(s * np.array(RODRIGUEZ)), RODRIGUEZ
-    T = np.array(T_M) * 1000.0
-    t = -R @ T if code & 8 else T  # R(p-T): p' = R p - R T
-    H = np.eye(4)
-    H[:3, :3], H[:3, 3] = R, t
-    return r, H
-
-
-def _pose_file(code, r, t=T_M):
-    return (f"# 3D POSE PARAMETERS: rotation and translation\n\n# Used representation type:\nf {code}\n\n"
-            f"# Rotation angles [deg] or Rodriguez vector:\nr {r[0]} {r[1]} {r[2]}\n\n"
-            f"# Translation vector (x y z [m]):\nt {t[0]} {t[1]} {t[2]}\n\n")
-
-
 @pytest.mark.parametrize("code", [0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 12, 13])
 def test_halcon_pose_every_type_code(code):
-    r, H = _expected(code)
-    np.testing.assert_allclose(imports.read_halcon_pose(_pose_file(code, r)), H, atol=1e-12)
+    r, H = expected_pose(code)
+    np.testing.assert_allclose(imports.read_halcon_pose(pose_file(code, r)), H, atol=1e-12)
     # export in the same type, import: the same matrix (numbers written as repr floats)
     text = exports.halcon_pose_text(H, code)
     assert f"\nf {code}\n" in text
@@ -184,28 +129,28 @@ def test_halcon_pose_every_type_code(code):
 
 def test_halcon_pose_worked_numbers():
     # type 4 (Rodriguez): (0, 0, tan 15 deg) is 30 deg about z
-    H = imports.read_halcon_pose(_pose_file(4, (0, 0, math.tan(math.radians(15)))))
+    H = imports.read_halcon_pose(pose_file(4, (0, 0, math.tan(math.radians(15)))))
     np.testing.assert_allclose(H[:3, :3], [[math.sqrt(3) / 2, -0.5, 0], [0.5, math.sqrt(3) / 2, 0], [0, 0, 1]],
                                atol=1e-15)
     np.testing.assert_allclose(H[:3, 3], [100.0, -50.0, 1200.0], atol=1e-12)
     # type 8 (R(p-T), gba): 90 deg about z, T = (1, 0, 0) m: the origin goes to R(-T) = (0, -1000, 0) mm
-    H8 = imports.read_halcon_pose(_pose_file(8, (0, 0, 90), (1, 0, 0)))
+    H8 = imports.read_halcon_pose(pose_file(8, (0, 0, 90), (1, 0, 0)))
     np.testing.assert_allclose(H8 @ [0, 0, 0, 1], [0, -1000, 0, 1], atol=1e-9)
     # type 9 (coordinate_system): +90 deg of the coordinate system is -90 deg for points
-    H9 = imports.read_halcon_pose(_pose_file(9, (0, 0, 90), (1, 0, 0)))
+    H9 = imports.read_halcon_pose(pose_file(9, (0, 0, 90), (1, 0, 0)))
     np.testing.assert_allclose(H9 @ [0, 0, 0, 1], [0, 1000, 0, 1], atol=1e-9)
     # type 1 is Rp+T: the translation is kept as it is (it is not R(p-T))
-    np.testing.assert_allclose(imports.read_halcon_pose(_pose_file(1, ABC))[:3, 3], [100, -50, 1200], atol=1e-12)
+    np.testing.assert_allclose(imports.read_halcon_pose(pose_file(1, ABC))[:3, 3], [100, -50, 1200], atol=1e-12)
 
 
 @pytest.mark.parametrize("bad", ["6", "7", "14", "15", "16", "17", "-1", "2.5", "x"])
 def test_halcon_pose_refuses_codes_outside_the_table(bad):
     with pytest.raises(imports.ImportFormatError, match="0-5 and 8-13"):
-        imports.read_halcon_pose(_pose_file(bad, ABC))
+        imports.read_halcon_pose(pose_file(bad, ABC))
 
 def test_halcon_pose_hand_worked_example():
     # R = Rx(10) Ry(20) Rz(30), t = (100, -50, 1200) mm: the file must say r 10 20 30, t 0.1 -0.05 1.2
-    H = make_H(_Rx(10) @ _Ry(20) @ _Rz(30), [100.0, -50.0, 1200.0])
+    H = make_H(Rx(10) @ Ry(20) @ Rz(30), [100.0, -50.0, 1200.0])
     text = exports.halcon_pose_text(H)
     lines = [l for l in text.splitlines() if l and not l.startswith("#")]
     assert lines[0] == "f 0"
@@ -228,11 +173,11 @@ def test_halcon_pose_roundtrip_and_reader(result):
            "# Rotation angles [deg] or Rodriguez vector:\nr -17.8134 1.83816 0.288092\n\n"
            "# Translation vector (x y z [m]):\nt 0.280164 0.150644 1.7554\n")
     H = imports.read_halcon_pose(doc)
-    np.testing.assert_allclose(H[:3, :3], _Rx(-17.8134) @ _Ry(1.83816) @ _Rz(0.288092), atol=1e-12)
+    np.testing.assert_allclose(H[:3, :3], Rx(-17.8134) @ Ry(1.83816) @ Rz(0.288092), atol=1e-12)
     np.testing.assert_allclose(H[:3, 3], [280.164, 150.644, 1755.4], atol=1e-9)
     # type 2 (abg): R = Rz(c) Ry(b) Rx(a); type 8: R(p-T)
     H2 = imports.read_halcon_pose(doc.replace("f 0", "f 2"))
-    np.testing.assert_allclose(H2[:3, :3], _Rz(0.288092) @ _Ry(1.83816) @ _Rx(-17.8134), atol=1e-12)
+    np.testing.assert_allclose(H2[:3, :3], Rz(0.288092) @ Ry(1.83816) @ Rx(-17.8134), atol=1e-12)
     H8 = imports.read_halcon_pose(doc.replace("f 0", "f 8"))
     np.testing.assert_allclose(H8[:3, 3], -H[:3, :3] @ [280.164, 150.644, 1755.4], atol=1e-9)
     with pytest.raises(imports.ImportFormatError, match="no 't' line"):
@@ -390,36 +335,6 @@ def test_exports_give_the_sigma_in_their_own_axes_with_k2_and_terms(result):
     assert "covers the random measurement noise only" in exports.urdf_robot(random_only).content
 
 
-# --------------------------------------------------------------------------------------------
-# user text (session names) cannot inject into the downloads (docs/results.md)
-# --------------------------------------------------------------------------------------------
-EVIL_SHELL = "evil\ntouch pwned #"
-EVIL_XML = 'x --><joint name="INJECTED" type="floating"/><!-- '
-EVIL_CSV = '=HYPERLINK("http://evil.example/?leak="&A1,"click")'
-
-
-def run_static_tf_script(script: str, tmp_path) -> tuple[list[str], list[str]]:
-    """Run a downloaded ROS 2 script with bash in an empty folder, a fake ``ros2`` first on PATH.
-
-    Returns the arguments ``ros2`` was called with (one list per call) and the files the run left
-    in the folder (other than the script and the call log)."""
-    work = tmp_path / "run"
-    bin_dir = tmp_path / "bin"
-    work.mkdir(parents=True)
-    bin_dir.mkdir()
-    log = tmp_path / "ros2_calls.txt"
-    fake = bin_dir / "ros2"
-    fake.write_text(f'#!/bin/sh\nfor a in "$@"; do printf "%s\\t" "$a"; done >> {log}\necho >> {log}\n')
-    fake.chmod(0o755)
-    (work / "static_tf.sh").write_text(script)
-    env = {"PATH": f"{bin_dir}:/usr/bin:/bin", "HOME": str(tmp_path)}
-    out = subprocess.run(["bash", "static_tf.sh"], cwd=work, env=env, capture_output=True, text=True, timeout=30)
-    assert out.returncode == 0, out.stderr
-    calls = [line.rstrip("\t").split("\t") for line in log.read_text().splitlines()] if log.exists() else []
-    left = sorted(p.name for p in work.iterdir() if p.name != "static_tf.sh")
-    return calls, left
-
-
 def test_injection_ros2_script_runs_only_ros2(result, tmp_path):
     names = (EVIL_SHELL, "a\rtouch pwned2", "a\u2028touch pwned3", "$(touch pwned4) `touch pwned5`")
     for i, name in enumerate(names):
@@ -489,49 +404,6 @@ def test_injection_through_the_cli_exporter(result, tmp_path):
     assert subprocess.run(["check_urdf", str(urdf)], capture_output=True, timeout=30).returncode == 0
     rows = list(csv.reader(io.StringIO(next(p for n, p in files.items() if n.endswith("_metrics.csv")).read_text())))
     assert rows[1][0].startswith("'=HYPERLINK(")
-
-
-# --------------------------------------------------------------------------------------------
-# HALCON camera parameters
-# --------------------------------------------------------------------------------------------
-DIVISION_DAT = """\
-# INTERNAL CAMERA PARAMETERS
-
-ParGroup: Camera: Parameter;
-  "Internal camera parameters";
-
-Focus:foc:      0.012;
-  DOUBLE:0.0:;
-  "Focal length of the lens [meter]";
-
-Kappa:kappa:   -1500.0;
-  DOUBLE::;
-  "Radial distortion coefficient [1/(meter*meter)]";
-
-Sx:sx:   2.74e-06;
-  DOUBLE:0.0:;
-  "Width of a cell on the sensor";
-
-Sy:sy:   2.74e-06;
-  DOUBLE:0.0:;
-  "Height of a cell on the sensor";
-
-Cx:cx:   1338.2;
-  DOUBLE::;
-  "X-coordinate of the image center";
-
-Cy:cy:   1146.9;
-  DOUBLE::;
-  "Y-coordinate of the image center";
-
-ImageWidth:imgw:  2664;
-  INT:1:32768;
-  "Width of the images";
-
-ImageHeight:imgh:  2304;
-  INT:1:32768;
-  "Height of the images";
-"""
 
 
 def _halcon_division_project(p, f, kappa, sx, sy, cx, cy):

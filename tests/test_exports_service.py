@@ -18,8 +18,8 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from test_exports import EVIL_CSV, EVIL_SHELL, EVIL_XML, run_static_tf_script
-from test_service_support import import_and_run, server_fixture, simulated, zip_folder
+from support.exports import EVIL_CSV, EVIL_SHELL, EVIL_XML, run_static_tf_script
+from support.service import import_and_run, server_fixture, simulated, zip_folder
 
 pytestmark = pytest.mark.timeout(180)
 EVIL_TEX = r" $\foo{$ $$"  # matplotlib mathtext in the PDF report
@@ -128,13 +128,13 @@ def test_cli_export_says_why_no_camera_info(evil_session, evil_folder, tmp_path)
 
 def test_halcon_pose_import_every_table_code(server):
     """POST /api/imports/halcon-pose reads type 10 (R(p-T), abg) and refuses 16 with the table."""
-    from test_exports import _expected, _pose_file
+    from support.exports import expected_pose, pose_file
 
     with server.client() as c:
-        r, H = _expected(10)
-        got = c.post("/api/imports/halcon-pose", files={"file": ("p.dat", _pose_file(10, r).encode())})
+        r, H = expected_pose(10)
+        got = c.post("/api/imports/halcon-pose", files={"file": ("p.dat", pose_file(10, r).encode())})
         assert got.status_code == 200, got.text
         np.testing.assert_allclose(got.json()["H"], H, atol=1e-9)
-        bad = c.post("/api/imports/halcon-pose", files={"file": ("p.dat", _pose_file(16, r).encode())})
+        bad = c.post("/api/imports/halcon-pose", files={"file": ("p.dat", pose_file(16, r).encode())})
     assert bad.status_code == 422 and "0-5 and 8-13" in bad.json()["detail"]["message"], bad.text
     assert bad.json()["detail"]["field"] == "f"

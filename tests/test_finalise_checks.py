@@ -11,7 +11,7 @@ import shutil
 import subprocess
 
 import pytest
-from test_service_support import import_and_run, server_fixture, simulated, zip_folder
+from support.service import import_and_run, server_fixture, simulated, zip_folder
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -138,7 +138,7 @@ def test_bundle_settings_reach_the_service_run(client, clean_folder, tmp_path):
     # a revision keeps the settings
     rev = client.post(f"/api/sessions/{sid}/revisions").json()["id"]
     job = client.post(f"/api/sessions/{rev}/run").json()["job_id"]
-    from test_service_support import wait_job
+    from support.service import wait_job
 
     assert wait_job(client, job)["state"] == "succeeded"
     assert client.get(f"/api/sessions/{rev}/result").json()["solution"] == "sequential"

@@ -8,7 +8,7 @@ from chaincal.errors import ConsistencyError, GeometryError
 from chaincal.geometry import inv_H, make_H, pose_difference, Rz_deg, transform_points
 from chaincal.pipeline import (accuracy, align_heading, chain_path, evaluate_shot, precision,
                                robot_pose_from_reflector, run_pipeline, triangulate_rays)
-from synth import make_synthetic
+from support.synth import make_synthetic
 
 
 @pytest.mark.parametrize("n", [0, 1, 2, 3, 4])

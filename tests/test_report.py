@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 from chaincal.report import calibration_report, study_report
 from chaincal.report_figures import PLATE_COLOURS, image_residuals, plate_colour
 
-from test_studies import make_study, simulated_study_inputs
+from support.studies import make_study, simulated_study_inputs
 
 OUT = Path("test-output/report")
 pytestmark = pytest.mark.skipif(shutil.which("pdftoppm") is None or shutil.which("pdftotext") is None,

@@ -18,7 +18,7 @@ viser = pytest.importorskip("viser")
 
 from chaincal.scene3d import MM, build_scene, scene_html, session_frames  # noqa: E402
 
-from test_studies import simulated_study_inputs  # noqa: E402
+from support.studies import simulated_study_inputs  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, settings  # noqa: E402
 from schemathesis.checks import (content_type_conformance, not_a_server_error,  # noqa: E402
                                  response_schema_conformance, status_code_conformance)
 
-from test_security import make_accounts  # noqa: E402
-from test_service_support import Server  # noqa: E402
+from support.accounts import make_accounts  # noqa: E402
+from support.service import Server  # noqa: E402
 
 MAX_EXAMPLES = int(os.environ.get("CHAINCAL_SCHEMATHESIS_EXAMPLES", "4"))
 SKIP = ("/events", "/viewer")  # endless streams / a proxied page: covered by their own tests

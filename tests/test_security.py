@@ -21,30 +21,11 @@ import httpx
 import psutil
 import pytest
 
-from test_service_support import (PY, ROOT, Server, free_port, simulated, store_env, store_settings,
+from support.service import (PY, ROOT, Server, free_port, simulated, store_env, store_settings,
                                   wait_job, zip_folder)
+from support.accounts import PASSWORDS, bearer, browser_login, make_accounts
 
 pytestmark = pytest.mark.timeout(180)
-
-PASSWORDS = {"ada": "admin password", "olga": "operator password", "rita": "reviewer password"}
-
-
-def make_accounts(data):
-    """Accounts and tokens written straight into a (migrated) store; returns the tokens."""
-    from chaincal.service import auth
-    from chaincal.service.db import Database, migrate
-
-    settings = store_settings(data)
-    migrate(settings)
-    dbm = Database(settings)
-    try:
-        auth.create_user(dbm, "ada", "admin", PASSWORDS["ada"])
-        auth.create_user(dbm, "olga", "operator", PASSWORDS["olga"])
-        auth.create_user(dbm, "rita", "reviewer", PASSWORDS["rita"])
-        return {role: auth.issue_token(dbm, f"{role} script", role, "test")[1]
-                for role in ("admin", "operator", "reviewer")}
-    finally:
-        dbm.dispose()
 
 
 @pytest.fixture(scope="module")
@@ -55,20 +36,6 @@ def secured(tmp_path_factory):
     srv.tokens = tokens
     yield srv
     srv.stop()
-
-
-def bearer(srv, role: str, timeout: float = 120) -> httpx.Client:
-    return httpx.Client(base_url=srv.url, timeout=timeout,
-                        headers={"Authorization": f"Bearer {srv.tokens[role]}"})
-
-
-@contextlib.contextmanager
-def browser_login(srv, name: str):
-    """A logged-in browser-like client (session cookie) and its CSRF token."""
-    with httpx.Client(base_url=srv.url, timeout=120) as c:
-        r = c.post("/api/auth/login", json={"name": name, "password": PASSWORDS[name]})
-        assert r.status_code == 200, r.text
-        yield c, r.json()["csrf_token"]
 
 
 @pytest.fixture(scope="module")

@@ -18,9 +18,9 @@ import time
 import httpx
 import pytest
 
-from bombs import big_jpeg, repeated_member_zip, zero_png
-from test_security import PASSWORDS, make_accounts
-from test_service_support import PY, ROOT, Server, simulated, sqlite_count, zip_folder, zip_members
+from support.bombs import big_jpeg, repeated_member_zip, zero_png
+from support.accounts import PASSWORDS, make_accounts
+from support.service import PY, ROOT, Server, simulated, sqlite_count, zip_folder, zip_members
 
 pytestmark = pytest.mark.timeout(180)
 GB = 1024**3
@@ -413,7 +413,7 @@ def test_behind_nginx_with_the_documented_config(tmp_path_factory, tmp_path):
     import viser
     import websockets
 
-    from test_service_support import free_port
+    from support.service import free_port
 
     subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj",
                     "/CN=chaincal.plant.example", "-keyout", str(tmp_path / "key.pem"), "-out",

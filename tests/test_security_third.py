@@ -28,9 +28,9 @@ from concurrent.futures import ThreadPoolExecutor
 import httpx
 import pytest
 
-from bombs import _chunk, zero_png
-from test_security import make_accounts
-from test_service_support import ROOT, Server, simulated, store_scalar, zip_members
+from support.bombs import png_chunk, zero_png
+from support.accounts import make_accounts
+from support.service import ROOT, Server, simulated, store_scalar, zip_members
 
 pytestmark = pytest.mark.timeout(240)
 TIMEOUT_S = 2  # CHAINCAL_REQUEST_TIMEOUT_SECONDS of the test server
@@ -116,7 +116,7 @@ def test_token_issuer_migration_backfills_chains(tmp_path):
     from sqlalchemy import text
 
     from chaincal.service.db import Database, migrate
-    from test_service_support import store_settings
+    from support.service import store_settings
 
     settings = store_settings(tmp_path / "data")
     migrate(settings, "0005_override_reason")
@@ -359,7 +359,7 @@ def test_400_answers_carry_the_documented_object(srv):
 def trns_png(w: int, h: int, depth: int = 16) -> bytes:
     """A zero RGB PNG with a tRNS chunk (OpenCV decodes it to 4 channels)."""
     plain = zero_png(w, h, depth=depth, colour=2)
-    trns = _chunk(b"tRNS", b"\x00\x01" * 3 if depth == 16 else b"\x00\x00\x00\x01\x00\x02")
+    trns = png_chunk(b"tRNS", b"\x00\x01" * 3 if depth == 16 else b"\x00\x00\x00\x01\x00\x02")
     i = plain.index(b"IDAT") - 4
     return plain[:i] + trns + plain[i:]
 

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from test_service_support import (PY, ROOT, build_step_by_step, core_result, import_and_run, server_fixture,
+from support.service import (PY, ROOT, build_step_by_step, core_result, import_and_run, server_fixture,
                                   simulated, wait_job, zip_folder)
 
 pytestmark = pytest.mark.timeout(300)
@@ -233,7 +233,7 @@ def test_openapi_and_front_page(client):
     assert "SessionCreate" in spec["components"]["schemas"]
     r = client.get("/")
     assert r.status_code == 200 and "text/html" in r.headers["content-type"]
-    from test_service_migrations import HEAD
+    from support.service import HEAD
 
     assert client.get("/api/health").json()["revision"] == HEAD
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from fastapi.testclient import TestClient
 
-from test_service_support import Server
+from support.service import Server
 
 pytestmark = pytest.mark.timeout(180)
 

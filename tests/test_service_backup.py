@@ -9,8 +9,8 @@ import time
 
 import pytest
 
-from test_durability import hammer, noise_png, tmpfs
-from test_service_support import Server, backup_rows, cli, sqlite_only, store_count, STORE
+from support.durability import hammer, noise_png, tmpfs
+from support.service import Server, backup_rows, cli, sqlite_only, store_count, STORE
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -24,7 +24,7 @@ def _fill(data, n: int, size: int) -> None:
     from chaincal.service import models as m
     from chaincal.service.db import Database, migrate
 
-    from test_service_support import store_settings
+    from support.service import store_settings
 
     settings = store_settings(data)
     migrate(settings)

@@ -15,8 +15,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from test_security import bearer, browser_login, make_accounts
-from test_service_support import Server, server_fixture
+from support.accounts import bearer, browser_login, make_accounts
+from support.service import Server, server_fixture
 
 pytestmark = pytest.mark.timeout(180)
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from chaincal.service import audit_words
 from scipy.spatial.transform import Rotation
-from test_service_support import (
+from support.service import (
     import_and_run,
     server_fixture,
     simulated,

@@ -14,7 +14,7 @@ import time
 import pytest
 from sqlalchemy import text
 
-from test_service_support import (PY, ROOT, Server, simulated, store_check, store_engine, wait_job,
+from support.service import (PY, ROOT, Server, simulated, store_check, store_engine, wait_job,
                                   zip_folder)
 
 pytestmark = pytest.mark.timeout(900)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_service_support import import_and_run, server_fixture, simulated, zip_folder
+from support.service import import_and_run, server_fixture, simulated, zip_folder
 
 pytestmark = pytest.mark.timeout(400)
 

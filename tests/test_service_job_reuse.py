@@ -12,7 +12,7 @@ import chaincal.bundle as core_bundle
 import chaincal.concurrent_detect as cd
 import chaincal.service.detect as sdetect
 from chaincal.bundle import load_bundle
-from test_service_support import core_result, simulated
+from support.service import core_result, simulated
 
 pytestmark = pytest.mark.timeout(300)
 

@@ -10,7 +10,7 @@ from datetime import timedelta
 
 import pytest
 
-from test_service_support import (PY, ROOT, Server, simulated, store_check, store_count, store_scalar,
+from support.service import (PY, ROOT, Server, simulated, store_check, store_count, store_scalar,
                                   store_settings, wait_job, zip_folder)
 
 pytestmark = pytest.mark.timeout(300)
@@ -52,7 +52,7 @@ def test_sigkill_during_job_then_restart_completes_once(tmp_path):
             results = c.get(f"/api/sessions/{sid}/results").json()
             assert len(results) == 1 and results[0]["job_id"] == job_id
             doc = c.get(f"/api/sessions/{sid}/result").json()
-        from test_service_support import core_result
+        from support.service import core_result
 
         assert doc["H_ccs_rcs"] == core_result(folder)["H_ccs_rcs"]
     finally:

@@ -14,7 +14,7 @@ import time
 
 import pytest
 from sqlalchemy import event
-from test_service_support import simulated, store_settings, zip_folder
+from support.service import simulated, store_settings, zip_folder
 
 from chaincal.service import jobs, presenters, store
 from chaincal.service import schemas as s

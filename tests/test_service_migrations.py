@@ -8,23 +8,9 @@ import sqlite3
 import pytest
 from sqlalchemy import create_engine, inspect, text
 
-from test_service_support import STORE, cli, store_settings
+from support.service import HEAD, STORE, cli, store_settings
 
 pytestmark = pytest.mark.timeout(120)
-
-
-def _head() -> str:
-    from alembic.config import Config
-    from alembic.script import ScriptDirectory
-
-    from chaincal.service.db import MIGRATIONS_DIR
-
-    cfg = Config()
-    cfg.set_main_option("script_location", str(MIGRATIONS_DIR))
-    return ScriptDirectory.from_config(cfg).get_current_head()
-
-
-HEAD = _head()
 
 
 def _tables(url: str) -> set[str]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 from chaincal.planner import plan
-from test_service_support import server_fixture
+from support.service import server_fixture
 
 pytestmark = pytest.mark.timeout(240)
 

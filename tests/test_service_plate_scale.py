@@ -8,7 +8,7 @@ import json
 import shutil
 
 import pytest
-from test_service_support import (
+from support.service import (
     import_and_run,
     server_fixture,
     simulated,

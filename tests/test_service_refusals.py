@@ -8,7 +8,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from test_service_support import server_fixture, simulated, sqlite_count, zip_members
+from support.service import server_fixture, simulated, sqlite_count, zip_members
 
 pytestmark = pytest.mark.timeout(300)
 UPLOAD_LIMIT = 6_000_000

@@ -23,8 +23,8 @@ import yaml
 from chaincal.geometry import inv_H
 from chaincal.imports import read_camera_file, read_halcon_pose
 from scipy.spatial.transform import Rotation
-from test_exports import DIVISION_DAT
-from test_service_support import import_and_run, server_fixture, simulated, zip_folder
+from support.exports import DIVISION_DAT
+from support.service import import_and_run, server_fixture, simulated, zip_folder
 
 pytestmark = pytest.mark.timeout(240)
 ROBOT_SEED = 7

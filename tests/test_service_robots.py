@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from test_service_support import server_fixture, simulated, wait_job, zip_folder
+from support.service import server_fixture, simulated, wait_job, zip_folder
 
 pytestmark = pytest.mark.timeout(600)
 

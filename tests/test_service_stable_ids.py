@@ -11,7 +11,7 @@ import io
 import numpy as np
 import pytest
 from PIL import Image
-from test_service_support import server_fixture, simulated, zip_folder
+from support.service import server_fixture, simulated, zip_folder
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -148,7 +148,7 @@ def test_finalising_a_result_of_other_inputs_is_refused(client, bundle):
     """Compute, then correct a capture's yaw and remove a capture: the session says what changed
     since the run, finalising answers 409 naming it and stores nothing; after a new run it is
     accepted. A fresh result (no edit since) has no changes and finalises."""
-    from test_service_support import wait_job
+    from support.service import wait_job
 
     sid = _import(client, bundle)
     assert wait_job(client, client.post(f"/api/sessions/{sid}/run").json()["job_id"])["state"] == "succeeded"

@@ -5,7 +5,7 @@
 from __future__ import annotations
 
 import pytest
-from test_service_support import server_fixture, simulated, store_count
+from support.service import server_fixture, simulated, store_count
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -18,7 +18,7 @@ import pytest
 from chaincal.bundle import load_bundle
 from chaincal.geometry import pose_difference
 from chaincal.pipeline import run_pipeline
-from test_service_support import simulated
+from support.service import simulated
 
 pytestmark = pytest.mark.timeout(900)
 SEEDS = (0, 1, 2)

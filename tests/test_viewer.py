@@ -17,7 +17,7 @@ from chaincal.scene3d import MM  # noqa: E402
 
 import msgspec  # noqa: E402
 import zstandard  # noqa: E402
-from test_service_support import Server, import_and_run, server_fixture, simulated, wait_job, zip_folder  # noqa: E402
+from support.service import Server, import_and_run, server_fixture, simulated, wait_job, zip_folder  # noqa: E402
 
 pytestmark = pytest.mark.timeout(180)
 PROTOCOL = f"viser-v{viser.__version__}"

@@ -9,7 +9,7 @@ import re
 from chaincal.bundle import load_bundle
 from chaincal.pipeline import run_pipeline
 
-from weak_view import keep_corner_block
+from support.weak_view import keep_corner_block
 
 
 def _checks(folder) -> dict:

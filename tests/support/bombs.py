@@ -8,7 +8,7 @@ import struct
 import zlib
 
 
-def _chunk(kind: bytes, data: bytes) -> bytes:
+def png_chunk(kind: bytes, data: bytes) -> bytes:
     return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
 
@@ -31,8 +31,8 @@ def zero_png(w: int, h: int, depth: int = 8, colour: int = 0, rows_per_block: in
     for _ in range(reps):
         adler = zlib.adler32(block, adler)
     idat = _repeated_deflate(block, reps, 15)[:-4] + struct.pack(">I", adler & 0xFFFFFFFF)
-    return (b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, depth, colour, 0, 0, 0))
-            + _chunk(b"IDAT", idat) + _chunk(b"IEND", b""))
+    return (b"\x89PNG\r\n\x1a\n" + png_chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, depth, colour, 0, 0, 0))
+            + png_chunk(b"IDAT", idat) + png_chunk(b"IEND", b""))
 
 
 def big_jpeg(w: int, h: int, junk_after_app0: bool = True) -> bytes:

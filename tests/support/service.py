@@ -29,7 +29,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 _TMP = Path(tempfile.mkdtemp(prefix="chaincal-svc-tests-"))
 atexit.register(shutil.rmtree, _TMP, ignore_errors=True)
@@ -384,3 +384,17 @@ def server_fixture(label: str, env: dict | None = None):
         yield srv
         srv.stop()
     return server
+
+
+def _head() -> str:
+    from alembic.config import Config
+    from alembic.script import ScriptDirectory
+
+    from chaincal.service.db import MIGRATIONS_DIR
+
+    cfg = Config()
+    cfg.set_main_option("script_location", str(MIGRATIONS_DIR))
+    return ScriptDirectory.from_config(cfg).get_current_head()
+
+
+HEAD = _head()
