@@ -9,7 +9,7 @@ their means and ratios, the predicted sigmas, failing checks and the seconds.
                                      [--images-per-link 2] [--jobs 2]
 
 ``--timing`` instead times ``adjust_result`` alone (median of ``--repeat`` runs, after one warm-up)
-on the two set-ups of issue 14: Scene A with 1 capture and 30 shots, Scene B with 3 captures and 2
+on the two timed set-ups: Scene A with 1 capture and 30 shots, Scene B with 3 captures and 2
 images per link, and prints the load average beside the figures.
 
     .venv/bin/python bench/adjust.py --timing [--scale 0.5] [--repeat 5]
@@ -83,7 +83,7 @@ def timing(scale: float, repeat: int) -> None:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--timing", action="store_true", help="time adjust_result alone (issue 14)")
+    ap.add_argument("--timing", action="store_true", help="time adjust_result alone")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--scale", type=float, default=0.5)
     ap.add_argument("--seeds", type=int, default=10)
@@ -116,7 +116,7 @@ def main():
         s, d, x = (np.array([r[k] for r in rs]).mean(0) for k in ("seq", "adj", "res"))
         print(f"mean {x[0]:9.3f} {s[0]:8.3f} {d[0]:8.3f} {x[1]:10.4f} {s[1]:8.4f} {d[1]:8.4f}")
         print(f"ratio result/sequential: translation {x[0] / s[0]:.2f}, rotation {x[1] / s[1]:.2f}; "
-              f"adjusted/sequential: {d[0] / s[0]:.2f}, {d[1] / s[1]:.2f} (issue 10 asks for <= 0.8 with "
+              f"adjusted/sequential: {d[0] / s[0]:.2f}, {d[1] / s[1]:.2f} (the goal: <= 0.8 with "
               "several captures and 2 images per link, never worse with one capture)")
 
 if __name__ == "__main__":
