@@ -98,7 +98,7 @@ def wizard_time(base: str) -> float | None:
 
 def run_store(ns: list[int]) -> None:
     """Fill one store (``CHAINCAL_TEST_STORE`` says which) up to each N and time it."""
-    from test_service_support import STORE, Server, simulated, store_settings, zip_folder
+    from support.service import STORE, Server, simulated, store_settings, zip_folder
 
     from chaincal.service import jobs, store
     from chaincal.service.db import Database, migrate

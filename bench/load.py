@@ -38,8 +38,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "bench"))
 
-import test_service_support as support  # noqa: E402
-from test_service_support import Server, simulated, zip_folder  # noqa: E402
+import support.service as support  # noqa: E402
+from support.service import Server, simulated, zip_folder  # noqa: E402
 
 
 def unique_png(base: bytes, n: int) -> bytes:

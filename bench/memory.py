@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 from bombs import _chunk, zero_png  # noqa: E402
-from test_service_support import Server, simulated  # noqa: E402
+from support.service import Server, simulated  # noqa: E402
 
 GB = 1024**3
 

@@ -94,7 +94,7 @@ class ServicePath:
 
     def __init__(self, tmp: Path, folder: Path):
         sys.path.insert(0, str(ROOT / "tests"))
-        from test_service_support import Server, zip_folder
+        from support.service import Server, zip_folder
 
         self.zip = zip_folder(folder)
         self.srv = Server(tmp / "data", args=["--workers", "1"]).start()

@@ -28,7 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from test_service_support import Server, wait_job, zip_folder  # noqa: E402
+from support.service import Server, wait_job, zip_folder  # noqa: E402
 
 
 def rss_kb(pid: int, key: str = "VmRSS") -> int:
