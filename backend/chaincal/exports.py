@@ -35,7 +35,6 @@ from scipy.spatial.transform import Rotation
 from .errors import ChaincalError
 from .geometry import inv_H, is_rigid
 from .halcon_pose import H_to_pose, HalconPoseError, pose_type_name
-from .scene3d import scene_html
 
 __all__ = [
     "Export",
@@ -621,6 +620,7 @@ def all_exports(result: Mapping[str, Any], cameras: Mapping[str, Any] | None = N
 def scene_page(bundle, result: Mapping[str, Any], images=None) -> Export:
     """The session's 3D view as a self-contained HTML page (:func:`chaincal.scene3d.scene_html`;
     needs the bundle the result was computed from, and viser)."""
+    from .scene3d import scene_html  # deferred: the 3D scene (scene3d) loads on the first scene page; the service starts without it
 
     return Export(scene_html(bundle, result, images), f"{file_slug(result.get('name'))}_scene.html",
                   "text/html; charset=utf-8")

@@ -36,7 +36,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import chi2
 
 from . import budget_groups as bg
 from . import simulate as sim
@@ -307,6 +306,7 @@ AUTO_NOTE = (" A calibration estimates them only with settings.plate_scale estim
 
 def monte_carlo_runs(design: dict, n: int, rng_seed: int = 1, C_pred: np.ndarray | None = None) -> dict:
     """``n`` noisy repetitions of a design (same geometry): errors of sequential and adjusted."""
+    from scipy.stats import chi2  # deferred: scipy.stats (~0.3 s) only for the Monte Carlo's coverage; the service starts without it
     d = {**DEFAULT_DESIGN, **design}
     e_seq, e_adj, inside, significant = [], [], [], []
     scales: dict[str, dict[str, list]] = {}

@@ -38,7 +38,6 @@ from dataclasses import dataclass, field
 
 from sqlalchemy import func, select
 
-from ..scene3d import build_scene, scene_view
 from . import models as m
 from .db import Database
 from .errors import ServiceError
@@ -207,6 +206,7 @@ class ViewerPool:
 
     def _fill(self, entry: ViewerEntry, result_id: int | None) -> None:
         """(Re)build the scene of an entry (its lock held)."""
+        from ..scene3d import build_scene  # deferred: the 3D scene (scene3d) loads on the first scene page; the service starts without it
 
         scene = entry.server.scene
         try:
@@ -237,6 +237,7 @@ class ViewerPool:
     def _frame_camera(entry: ViewerEntry, ctx) -> None:
         """Point the initial camera of new clients at the plates and cameras, as the exported
         page (:func:`chaincal.scene3d.scene_view`; the labels are laid out for that view)."""
+        from ..scene3d import scene_view  # deferred: the 3D scene (scene3d) loads on the first scene page; the service starts without it
 
         try:
             view = scene_view(ctx.bundle, ctx.document)

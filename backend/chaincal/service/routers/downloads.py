@@ -22,8 +22,6 @@ from fastapi.responses import Response
 
 from ... import exports as ex
 from ...imports import read_camera_file, read_halcon_camera, read_halcon_pose
-from ...report import calibration_report
-from ...scene3d import scene_html
 from .. import schemas as s
 from ..audit import sign_off_people
 from ..db import Database
@@ -72,6 +70,7 @@ def _evaluation(ctx: ResultContext) -> dict:
 
 
 def _report(ctx: ResultContext, q: dict):
+    from ...report import calibration_report  # deferred: the report (matplotlib pages) loads on the first PDF; the service starts without it
     sign_off = {"session_id": ctx.session_id, "result_id": ctx.result_id,
                 **sign_off_people(q["dbm"], ctx.session_id, ctx.job_id)}
     pdf = calibration_report(ctx.document, ctx.bundle, sign_off=sign_off,
@@ -81,6 +80,7 @@ def _report(ctx: ResultContext, q: dict):
 
 
 def _scene(ctx: ResultContext, q: dict):
+    from ...scene3d import scene_html  # deferred: the 3D scene (scene3d) loads on the first scene page; the service starts without it
     if ctx.bundle is None:
         raise NotFound(f"the inputs of result {ctx.result_id} are no longer stored; no 3D scene",
                        field="result_id")

@@ -18,7 +18,6 @@ from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
 from ... import studies as st
-from ...report import study_report as make_report
 from .. import schemas as s
 from ..db import Database
 from ..errors import NotFound
@@ -119,6 +118,7 @@ def study_plot(study_id: int, plot: str, fmt: str, dbm: DbDep) -> Response:
 
 @router.get("/studies/{study_id}/report.pdf", responses=ERR, summary="PDF report of the study")
 def study_report(study_id: int, dbm: DbDep) -> Response:
+    from ...report import study_report as make_report  # deferred: the report (matplotlib pages) loads on the first PDF; the service starts without it
     key, doc = _study(dbm, study_id)
     pdf = _cache(("report",) + key, lambda: make_report(doc, extra={"study id": study_id}))
     slug = "".join(ch if ch.isascii() and ch.isalnum() or ch in "-_" else "_" for ch in doc.get("name") or "study")[:80]
