@@ -36,7 +36,7 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from bombs import _chunk, zero_png  # noqa: E402
+from support.bombs import png_chunk, zero_png  # noqa: E402
 from support.service import Server, simulated  # noqa: E402
 
 GB = 1024**3
@@ -105,7 +105,7 @@ def _deflated(data: bytes) -> tuple[bytes, int, int]:
 def trns_png(w: int, h: int) -> bytes:
     plain = zero_png(w, h, depth=16, colour=2)
     i = plain.index(b"IDAT") - 4
-    return plain[:i] + _chunk(b"tRNS", b"\x00\x01" * 3) + plain[i:]
+    return plain[:i] + png_chunk(b"tRNS", b"\x00\x01" * 3) + plain[i:]
 
 
 def progressive_jpeg(w: int, h: int) -> bytes:
