@@ -24,7 +24,8 @@ if [ "${CHAINCAL_TEST_POSTGRES:-1}" = 1 ]; then
       tests/test_service_jobs.py tests/test_service_fleet.py tests/test_service_migrations.py \
       tests/test_service_backup.py tests/test_service_refusals.py tests/test_service_store.py \
       tests/test_durability.py tests/test_security.py tests/test_security_hardening.py \
-      tests/test_security_third.py tests/test_service_stable_ids.py tests/test_service_listing.py || rc=1
+      tests/test_security_third.py tests/test_service_stable_ids.py tests/test_service_listing.py \
+      tests/test_service_deletion.py || rc=1
   else
     echo "test: PostgreSQL did not start (see build/pg/server.log); the PostgreSQL pass FAILED"
     rc=1

@@ -41,6 +41,10 @@ EXTERNAL_COMMANDS: dict[str, tuple[str, str, str]] = {
               "integrity and consistency check of the store (exit 1 on problems)"),
     "jobs": ("chaincal.service.cli", "add_commands", "the newest pipeline jobs, and why failed ones failed"),
     "export-all": ("chaincal.service.cli", "add_commands", "every session as a bundle zip with its results"),
+    "delete-session": ("chaincal.service.cli", "add_commands",
+                       "delete sessions that are not finalised, with the images only they used"),
+    "prune-images": ("chaincal.service.cli", "add_commands",
+                     "delete images that nothing refers to (replaced or never used)"),
 }
 
 

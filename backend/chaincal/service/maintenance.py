@@ -456,6 +456,47 @@ def cmd_export_all(args) -> int:
     return 0
 
 
+def _mb(n: int) -> str:
+    return f"{n / 1024**2:.1f} MB"
+
+
+@_service_errors
+def cmd_delete_session(args) -> int:
+    from .audit import cli_actor
+    from .deletion import delete_sessions, vacuum
+
+    dbm = _open(args)
+    try:
+        out = delete_sessions(dbm, args.session_ids, reason=args.reason or "", actor=cli_actor(),
+                              dry_run=args.dry_run)
+        verb = "would delete" if args.dry_run else "deleted"
+        print(f"chaincal: {verb} session(s) {', '.join(map(str, out.sessions))} with {out.results} result(s) "
+              f"and {out.images} image(s) only they used ({_mb(out.image_bytes)})")
+        if not args.dry_run and not args.no_vacuum:
+            print(f"chaincal: {vacuum(dbm)}")
+    finally:
+        dbm.dispose()
+    return 0
+
+
+@_service_errors
+def cmd_prune_images(args) -> int:
+    from .audit import cli_actor
+    from .deletion import prune_images, vacuum
+
+    dbm = _open(args)
+    try:
+        out = prune_images(dbm, older_than_hours=args.older_than, actor=cli_actor(), dry_run=args.dry_run)
+        verb = "would delete" if args.dry_run else "deleted"
+        print(f"chaincal: {verb} {out.images} image(s) that nothing refers to, stored more than "
+              f"{args.older_than:g} h ago ({_mb(out.image_bytes)})")
+        if out.images and not args.dry_run and not args.no_vacuum:
+            print(f"chaincal: {vacuum(dbm)}")
+    finally:
+        dbm.dispose()
+    return 0
+
+
 def add_commands(subparsers) -> None:
     """Register ``user``, ``token``, ``backup``, ``restore``, ``check``, ``export-all``."""
     data_help = DATA_HELP
@@ -500,6 +541,23 @@ def add_commands(subparsers) -> None:
     p.add_argument("--limit", type=int, default=20, help="how many jobs, newest first")
     p.add_argument("--data", metavar="DIR", help=data_help)
     p.set_defaults(func=cmd_jobs)
+
+    p = subparsers.add_parser("delete-session",
+                              help="delete sessions that are not finalised, with the images only they used")
+    p.add_argument("session_ids", nargs="+", type=int, metavar="SESSION_ID")
+    p.add_argument("--reason", required=True, help="why (kept in the audit trail)")
+    p.add_argument("--dry-run", action="store_true", help="say what would be deleted; delete nothing")
+    p.add_argument("--no-vacuum", action="store_true", help="do not compact the store afterwards")
+    p.add_argument("--data", metavar="DIR", help=data_help)
+    p.set_defaults(func=cmd_delete_session)
+
+    p = subparsers.add_parser("prune-images", help="delete images that nothing refers to (replaced or never used)")
+    p.add_argument("--older-than", type=float, default=24.0, metavar="HOURS",
+                   help="only images stored more than HOURS ago (default 24: uploads not yet attached stay)")
+    p.add_argument("--dry-run", action="store_true", help="say what would be deleted; delete nothing")
+    p.add_argument("--no-vacuum", action="store_true", help="do not compact the store afterwards")
+    p.add_argument("--data", metavar="DIR", help=data_help)
+    p.set_defaults(func=cmd_prune_images)
 
     p = subparsers.add_parser("export-all", help="every session as a bundle zip with its results")
     p.add_argument("dest", help="output folder")
