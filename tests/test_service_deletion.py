@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from test_service_support import (cli, import_and_run, server_fixture, simulated, store_scalar, wait_job,
+from support.service import (cli, import_and_run, server_fixture, simulated, store_scalar, wait_job,
                                   zip_folder)
 
 pytestmark = pytest.mark.timeout(600)
