@@ -61,6 +61,13 @@ export const api = {
   getSession: (id: string | number) => request<SessionDetail>(`/api/sessions/${enc(String(id))}`),
   createSession: (body: SessionCreate) => request<SessionDetail>('/api/sessions', { json: body }),
   listRobots: () => request<RobotOut[]>('/api/robots'),
+  /** The robot record with this name and lever arm (found or created). */
+  createRobot: (body: S['RobotIn']) => request<RobotOut>('/api/robots', { json: body }),
+  patchSession: (id: string | number, body: S['SessionPatch']) => request<SessionDetail>(`/api/sessions/${enc(String(id))}`, { method: 'PATCH', json: body }),
+  /** Replace a camera of a session that is not finalised (409 when the calibration object's
+   * camera of that name has other intrinsics). */
+  putCamera: (id: string | number, key: string, spec: S['CameraSpec']) =>
+    request<SessionDetail>(`/api/sessions/${enc(String(id))}/cameras/${enc(key)}`, { method: 'PUT', json: spec }),
   robotHistory: (id: string | number) => request<RobotHistory>(`/api/robots/${enc(String(id))}/history`),
   listCameras: () => request<CameraOut[]>('/api/cameras'),
   listObjects: () => request<ObjectSummary[]>('/api/objects'),

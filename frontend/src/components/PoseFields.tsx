@@ -3,7 +3,7 @@
 import { useState } from 'react';
 import { ApiError } from '../api/client';
 import { api } from '../api/service';
-import type { PoseDraft } from '../state/wizard';
+import { convertText, convertVec, type PoseDraft } from '../state/wizard';
 import { AngleUnitSelect, FileButton, LengthUnitSelect, Msg, Segmented, TextField, Vec3Field } from './ui';
 
 export function PoseFields(props: { value: PoseDraft; onChange: (p: PoseDraft) => void; testid: string; disabled?: boolean }) {
@@ -29,9 +29,11 @@ export function PoseFields(props: { value: PoseDraft; onChange: (p: PoseDraft) =
         <div className="grid" style={{ marginTop: '0.5rem' }}>
           <Vec3Field label="Robot reflector in TCS" value={p.reflector} testid={`${props.testid}-reflector`} disabled={props.disabled} onChange={(v) => props.onChange({ ...p, reflector: v })} />
           <div className="row">
-            <LengthUnitSelect value={p.unit} testid={`${props.testid}-unit`} disabled={props.disabled} onChange={(u) => props.onChange({ ...p, unit: u })} />
+            <LengthUnitSelect value={p.unit} testid={`${props.testid}-unit`} disabled={props.disabled} onChange={(u) => props.onChange({ ...p, unit: u })}
+              onConvert={(from, to) => props.onChange({ ...p, unit: to, reflector: convertVec(p.reflector, from, to) })} />
             <TextField label={p.imu ? 'IMU heading' : 'Heading (yaw of RCS x about TCS z)'} numeric value={p.yaw} testid={`${props.testid}-yaw`} disabled={props.disabled} onChange={(v) => props.onChange({ ...p, yaw: v })} />
-            <AngleUnitSelect value={p.angleUnit} testid={`${props.testid}-angle-unit`} disabled={props.disabled} onChange={(u) => props.onChange({ ...p, angleUnit: u })} />
+            <AngleUnitSelect value={p.angleUnit} testid={`${props.testid}-angle-unit`} disabled={props.disabled} onChange={(u) => props.onChange({ ...p, angleUnit: u })}
+              onConvert={(from, to) => props.onChange({ ...p, angleUnit: to, yaw: convertText(p.yaw, from, to) })} />
             <label className="check">
               <input type="checkbox" checked={!!p.imu} data-testid={`${props.testid}-imu`} disabled={props.disabled} onChange={(e) => props.onChange({ ...p, imu: e.target.checked })} />
               The heading is the IMU's (aligned by the heading readings)

@@ -1,5 +1,5 @@
 /** Small form controls sized for touch (>= 44 px), labelled for screen readers and tests. */
-import { useId, type ReactNode } from 'react';
+import { useId, useState, type ReactNode } from 'react';
 import { ANGLE_LABELS, ANGLE_UNITS, LENGTH_LABELS, LENGTH_UNITS, parseNumber, type AngleUnit, type LengthUnit } from '../lib/units';
 import type { Vec3Text } from '../state/wizard';
 
@@ -93,8 +93,11 @@ export function LengthUnitSelect(props: {
   testid: string;
   allowEmpty?: boolean;
   disabled?: boolean;
+  /** Numbers are typed in this unit: a switch keeps them and offers to convert them instead. */
+  onConvert?: (from: LengthUnit, to: LengthUnit) => void;
 }) {
   const id = useId();
+  const [kept, setKept] = useState<{ from: LengthUnit; to: LengthUnit } | null>(null);
   return (
     <label className="field" htmlFor={id}>
       <span className="lbl">{props.label ?? 'Unit'}</span>
@@ -104,27 +107,50 @@ export function LengthUnitSelect(props: {
         data-testid={props.testid}
         disabled={props.disabled}
         aria-invalid={props.value === '' ? 'true' : undefined}
-        onChange={(e) => props.onChange(e.target.value as LengthUnit)}
+        onChange={(e) => {
+          const to = e.target.value as LengthUnit;
+          setKept(props.onConvert && props.value !== '' && to !== props.value ? { from: props.value, to } : null);
+          props.onChange(to);
+        }}
       >
         {(props.allowEmpty || props.value === '') && <option value="">— choose the unit —</option>}
         {LENGTH_UNITS.map((u) => (
           <option key={u} value={u}>{LENGTH_LABELS[u]}</option>
         ))}
       </select>
+      {kept && kept.to === props.value && <UnitKept from={kept.from} to={kept.to} testid={props.testid} onConvert={() => { props.onConvert?.(kept.from, kept.to); setKept(null); }} />}
     </label>
   );
 }
 
-export function AngleUnitSelect(props: { value: AngleUnit; onChange: (u: AngleUnit) => void; testid: string; disabled?: boolean }) {
+/** After a unit switch: the numbers were kept (read in the new unit); a tap converts them. */
+function UnitKept(props: { from: string; to: string; testid: string; onConvert: () => void }) {
+  return (
+    <span className="hint" data-testid={`${props.testid}-kept`}>
+      The numbers are kept, now read in {props.to}.{' '}
+      <button type="button" className="btn small" data-testid={`${props.testid}-convert`} onClick={(e) => { e.preventDefault(); props.onConvert(); }}>
+        Convert them from {props.from} to {props.to}
+      </button>
+    </span>
+  );
+}
+
+export function AngleUnitSelect(props: { value: AngleUnit; onChange: (u: AngleUnit) => void; testid: string; disabled?: boolean; onConvert?: (from: AngleUnit, to: AngleUnit) => void }) {
   const id = useId();
+  const [kept, setKept] = useState<{ from: AngleUnit; to: AngleUnit } | null>(null);
   return (
     <label className="field" htmlFor={id}>
       <span className="lbl">Angle unit</span>
-      <select id={id} value={props.value} data-testid={props.testid} disabled={props.disabled} onChange={(e) => props.onChange(e.target.value as AngleUnit)}>
+      <select id={id} value={props.value} data-testid={props.testid} disabled={props.disabled} onChange={(e) => {
+        const to = e.target.value as AngleUnit;
+        setKept(props.onConvert && to !== props.value ? { from: props.value, to } : null);
+        props.onChange(to);
+      }}>
         {ANGLE_UNITS.map((u) => (
           <option key={u} value={u}>{ANGLE_LABELS[u]}</option>
         ))}
       </select>
+      {kept && kept.to === props.value && <UnitKept from={kept.from} to={kept.to} testid={props.testid} onConvert={() => { props.onConvert?.(kept.from, kept.to); setKept(null); }} />}
     </label>
   );
 }

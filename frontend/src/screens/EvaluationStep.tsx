@@ -101,7 +101,7 @@ export function EvaluationStep() {
       <Card title="Reference point (TCS)" testid="reference-card">
         <p className="hint">A mark measured by the tracker and visible to the robot camera from the evaluation poses.</p>
         <div className="row">
-          <LengthUnitSelect label="Unit" value={ev.unit} allowEmpty testid="reference-unit" disabled={ro} onChange={(u) => dispatch({ type: 'setReference', value: ev.reference, unit: u })} />
+          <LengthUnitSelect label="Unit" value={ev.unit} allowEmpty testid="reference-unit" disabled={ro} onChange={(u) => dispatch({ type: 'setReference', value: ev.reference, unit: u })} onConvert={(from, to) => dispatch({ type: 'convertUnit', target: 'reference', from, to })} />
         </div>
         <Vec3Field label="Reference point in TCS" value={ev.reference} testid="reference" disabled={ro} onChange={(v) => dispatch({ type: 'setReference', value: v })} />
         {!ro && (

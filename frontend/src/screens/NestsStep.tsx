@@ -147,7 +147,7 @@ function CertificateForm() {
   return (
     <div>
       <p className="hint">Reflector centres in the reference plate's frame (origin at the board's top-left outer corner, x right, y down, z into the board), from the plate's certificate.</p>
-      <LengthUnitSelect label="Unit of the certificate values" value={n.certificateUnit} testid="cert-unit" disabled={state.readOnly} onChange={(u) => dispatch({ type: 'setCertificateUnit', unit: u })} />
+      <LengthUnitSelect label="Unit of the certificate values" value={n.certificateUnit} testid="cert-unit" disabled={state.readOnly} onChange={(u) => dispatch({ type: 'setCertificateUnit', unit: u })} onConvert={(from, to) => dispatch({ type: 'convertUnit', target: 'certificate', from, to })} />
       <div className="grid">
         {n.names.map((name) => (
           <Vec3Field key={name} label={`Nest ${name} in ${state.setup.chainOrder[0]}`} value={n.certificate[name] ?? ['', '', '']} testid={`cert-${name}`} disabled={state.readOnly} onChange={(v) => dispatch({ type: 'setCertificate', nest: name, value: v })} />
@@ -285,7 +285,7 @@ function TrackerCard() {
   return (
     <Card title="Tracker readings of the nests (TCS)" testid="tracker-card">
       <div className="row">
-        <LengthUnitSelect label="Unit of the readings" value={n.trackerUnit} allowEmpty testid="tracker-unit" disabled={ro} onChange={(u) => dispatch({ type: 'setTrackerUnit', unit: u })} />
+        <LengthUnitSelect label="Unit of the readings" value={n.trackerUnit} allowEmpty testid="tracker-unit" disabled={ro} onChange={(u) => dispatch({ type: 'setTrackerUnit', unit: u })} onConvert={(from, to) => dispatch({ type: 'convertUnit', target: 'tracker', from, to })} />
       </div>
       <div className="wide-vec">
         {n.names.map((name) => (

@@ -18,9 +18,37 @@ import { cameraSpec, plateSpec, setupProblems, vec3 } from '../state/convert';
 import { DEFAULT_PLATE, type CameraDraft, type PlateDraft } from '../state/wizard';
 
 export function SetupStep() {
-  const { state, dispatch } = useWizard();
+  const { state, dispatch, detail, refresh, onStale } = useWizard();
   const created = !!state.sessionId;
   const locked = created || state.readOnly;
+  // A session that is not finalised: a wrong lever arm or camera can be corrected (the latest
+  // result then is of other inputs and says so); the plates belong to the calibration object.
+  const fixable = created && !state.readOnly;
+  const [fixMsg, setFixMsg] = useState<{ kind: 'ok' | 'error'; text: string; what: string } | null>(null);
+  const [fixing, setFixing] = useState(false);
+  const fix = async (what: string, f: () => Promise<unknown>) => {
+    setFixMsg(null);
+    setFixing(true);
+    try {
+      await f();
+      await refresh();
+      setFixMsg({ kind: 'ok', what, text: `Stored: ${what}.${detail?.latest_result_id ? ' The latest result was computed with the old value: run the calibration again.' : ''}` });
+    } catch (e) {
+      if (await onStale(e, `store ${what}`)) return;
+      setFixMsg({ kind: 'error', what, text: e instanceof Error ? e.message : String(e) });
+    } finally {
+      setFixing(false);
+    }
+  };
+  const serverCam = (key: string) => detail?.cameras?.[key]?.spec ?? null;
+  const leverArmChanged = fixable && detail ? (() => {
+    try {
+      const v = vec3(state.setup.reflectorRcs, state.setup.reflectorUnit, 'robot.reflector_rcs');
+      return v.some((x, i) => Math.abs(x - detail.robot_detail.reflector_rcs[i]) > 1e-9);
+    } catch {
+      return false;
+    }
+  })() : false;
   const [robots, setRobots] = useState<RobotOut[]>([]);
   const [cameras, setCameras] = useState<CameraOut[]>([]);
   const [objects, setObjects] = useState<ObjectSummary[]>([]);
@@ -29,11 +57,11 @@ export function SetupStep() {
   const [busy, setBusy] = useState(false);
 
   useEffect(() => {
-    if (locked) return;
+    if (state.readOnly) return;
     api.listRobots().then(setRobots).catch(() => setRobots([]));
     api.listCameras().then(setCameras).catch(() => setCameras([]));
     api.listObjects().then(setObjects).catch(() => setObjects([]));
-  }, [locked]);
+  }, [state.readOnly]);
 
   const object = objects.find((o) => String(o.id) === objectId) ?? null;
   const problems = [
@@ -85,9 +113,14 @@ export function SetupStep() {
 
   return (
     <div>
-      {created && (
+      {fixable && (
         <Msg kind="info" testid="setup-locked">
-          The session exists: its robot, cameras and plates are fixed. To change them, start a new calibration (a reused calibration object keeps its chain images).
+          The session exists: its plates belong to its calibration object and are fixed. A wrong lever arm or camera can be corrected here and stored; a result computed before then says it is out of date, and the calibration runs again.
+        </Msg>
+      )}
+      {created && state.readOnly && (
+        <Msg kind="info" testid="setup-locked">
+          The session is finalised (or shown read-only): its set-up is fixed. A new revision on the Result page makes an editable copy.
         </Msg>
       )}
       <Card title="Session">
@@ -114,16 +147,40 @@ export function SetupStep() {
         )}
         <div className="grid">
           <TextField label="Robot name" value={state.setup.robotName} testid="robot-name" disabled={locked || !!state.setup.robotId} onChange={(v) => dispatch({ type: 'setRobot', name: v })} />
-          <LengthUnitSelect label="Unit of the lever arm" value={state.setup.reflectorUnit} testid="robot-unit" disabled={locked || !!state.setup.robotId} onChange={(u) => dispatch({ type: 'setRobot', unit: u })} />
+          <LengthUnitSelect label="Unit of the lever arm" value={state.setup.reflectorUnit} testid="robot-unit" disabled={!fixable && (locked || !!state.setup.robotId)} onChange={(u) => dispatch({ type: 'setRobot', unit: u })} onConvert={(from, to) => dispatch({ type: 'convertUnit', target: 'robot', from, to })} />
         </div>
-        <Vec3Field label="Reflector centre in RCS (lever arm)" value={state.setup.reflectorRcs} testid="robot-reflector" disabled={locked || !!state.setup.robotId} onChange={(v) => dispatch({ type: 'setRobot', reflector: v })} />
+        <Vec3Field label="Reflector centre in RCS (lever arm)" value={state.setup.reflectorRcs} testid="robot-reflector" disabled={!fixable && (locked || !!state.setup.robotId)} onChange={(v) => dispatch({ type: 'setRobot', reflector: v })} />
+        {fixable && (
+          <div className="row" style={{ marginTop: '0.4rem' }}>
+            <button
+              type="button"
+              className="btn primary"
+              data-testid="save-lever-arm"
+              disabled={fixing || !leverArmChanged}
+              onClick={() => void fix('the lever arm', async () => {
+                const r = await api.createRobot({ name: detail?.robot_detail.name ?? null, reflector_rcs: vec3(state.setup.reflectorRcs, state.setup.reflectorUnit, 'robot.reflector_rcs'), units: 'mm' });
+                await api.patchSession(state.sessionId!, { robot_id: r.id });
+              })}
+            >
+              Store the corrected lever arm
+            </button>
+            {!leverArmChanged && <span className="hint">Change a value to correct it.</span>}
+          </div>
+        )}
+        {fixMsg?.what === 'the lever arm' && <Msg kind={fixMsg.kind} testid="lever-arm-msg">{fixMsg.text}</Msg>}
       </Card>
 
       <Card title="Cameras" testid="cameras-card">
         <p className="hint">OpenCV model: pinhole K and 0, 4, 5, 8, 12 or 14 distortion coefficients. Import an OpenCV FileStorage YAML, a ROS camera_info YAML or HALCON camera parameters (converted by the service), reuse a stored camera, calibrate the camera here from images of a plate, or type the values.</p>
         <div className="grid two">
           {state.setup.cameras.map((c) => (
-            <CameraForm key={c.key} camera={c} stored={cameras} locked={locked} onChange={(patch) => dispatch({ type: 'setCamera', key: c.key, patch })} />
+            <div key={c.key}>
+              <CameraForm camera={c} stored={cameras} locked={locked && !fixable} onChange={(patch) => dispatch({ type: 'setCamera', key: c.key, patch })} />
+              {fixable && (
+                <CameraSave camera={c} stored={serverCam(c.key)} busy={fixing} onSave={(spec) => void fix(`camera “${c.key}”`, () => api.putCamera(state.sessionId!, c.key, spec))} />
+              )}
+              {fixMsg?.what === `camera “${c.key}”` && <Msg kind={fixMsg.kind} testid={`camera-${c.key}-save-msg`}>{fixMsg.text}</Msg>}
+            </div>
           ))}
         </div>
         {!locked && (
@@ -200,6 +257,27 @@ export function objectCameraProblems(cameras: CameraDraft[], object: ObjectSumma
     }
   }
   return out;
+}
+
+/** Store a corrected camera of a created session (on when the form differs from what is stored). */
+function CameraSave(props: { camera: CameraDraft; stored: CameraOut['spec'] | null; busy: boolean; onSave: (spec: ReturnType<typeof cameraSpec>) => void }) {
+  let spec: ReturnType<typeof cameraSpec> | null = null;
+  try {
+    spec = cameraSpec(props.camera);
+  } catch {
+    spec = null;
+  }
+  const s = props.stored;
+  const trim = (d: number[]) => { const x = [...d]; while (x.length && x[x.length - 1] === 0) x.pop(); return x; };
+  const changed = !!spec && (!s || spec.width !== s.width || spec.height !== s.height || JSON.stringify(spec.K) !== JSON.stringify(s.K)
+    || JSON.stringify(trim(spec.dist ?? [])) !== JSON.stringify(trim((s.dist ?? []).map(Number))));
+  return (
+    <div className="row" style={{ margin: '0.3rem 0 0.8rem' }}>
+      <button type="button" className="btn primary" data-testid={`camera-${props.camera.key}-save`} disabled={props.busy || !changed || !spec} onClick={() => spec && props.onSave(spec)}>
+        Store the corrected camera “{props.camera.key}”
+      </button>
+    </div>
+  );
 }
 
 function specOrNull(p: PlateDraft) {

@@ -212,3 +212,16 @@ describe('drafts', () => {
     expect(loadDraft('bad')).toBeNull();
   });
 });
+
+describe('unit switch', () => {
+  it('keeps the numbers; convertUnit converts them from the old unit', async () => {
+    const { wizardReducer, initialState, convertText } = await import('./wizard');
+    let s = initialState();
+    s = wizardReducer(s, { type: 'setReference', value: ['66.52', '', 'x'], unit: 'mm' });
+    s = wizardReducer(s, { type: 'setReference', value: s.evaluation.reference, unit: 'm' });
+    expect(s.evaluation.reference).toEqual(['66.52', '', 'x']);
+    s = wizardReducer(s, { type: 'convertUnit', target: 'reference', from: 'mm', to: 'm' });
+    expect(s.evaluation.reference).toEqual(['0.06652', '', 'x']);
+    expect(convertText('66.52', 'deg', 'rad')).toBe(String(Number(((66.52 * Math.PI) / 180).toPrecision(12))));
+  });
+});

@@ -1,8 +1,28 @@
 /** The wizard's state: a pure reducer over what the operator has entered (as typed, so a reload
  * restores the screen exactly) and what the service has told us (image ids, detections, job,
  * result). Numbers are kept as strings together with their unit; they are converted to mm / deg
- * only when sent (see ./bundle.ts and ../api/sync.ts). */
-import type { AngleUnit, LengthUnit } from '../lib/units';
+ * only when sent (see ./convert.ts); the service's view is merged in by ./hydrate.ts. A unit switch
+ * keeps the numbers (they were typed in the new unit) unless the operator asks to convert them
+ * ('convertUnit': 66.52° becomes 1.161 rad). */
+import { convertAngle, convertLength, isAngleUnit, isLengthUnit, parseNumber, type AngleUnit, type LengthUnit } from '../lib/units';
+
+/** A typed number in unit `from`, typed again in unit `to` (12 significant digits; text that is
+ * not a number, or an unknown unit, is kept as typed). */
+export function convertText(text: string, from: string, to: string): string {
+  if (from === to || text.trim() === '') return text;
+  const v = parseNumber(text);
+  if (v === null) return text;
+  let out: number;
+  if (isLengthUnit(from) && isLengthUnit(to)) out = convertLength(v, from, to);
+  else if (isAngleUnit(from) && isAngleUnit(to)) out = convertAngle(v, from, to);
+  else return text;
+  return String(Number(out.toPrecision(12)));
+}
+export const convertVec = (v: Vec3Text, from: string, to: string): Vec3Text => v.map((x) => convertText(x, from, to)) as Vec3Text;
+const convertVecs = (m: Record<string, Vec3Text>, from: string, to: string) =>
+  Object.fromEntries(Object.entries(m).map(([k, v]) => [k, convertVec(v, from, to)])) as Record<string, Vec3Text>;
+
+
 
 export const STEPS = [
   { key: 'setup', title: 'Set-up', short: 'Set-up' },
@@ -275,6 +295,8 @@ export type Action =
   | { type: 'setCapture'; id: string; patch: Partial<Omit<CaptureDraft, 'id'>> }
   | { type: 'removeCapture'; id: string }
   | { type: 'setReference'; value: Vec3Text; unit?: LengthUnit | '' }
+  /** Convert the numbers typed in unit `from` to the (already chosen) unit `to`. */
+  | { type: 'convertUnit'; target: 'robot' | 'certificate' | 'tracker' | 'reference'; from: string; to: string }
   | { type: 'addShot' }
   | { type: 'setShot'; id: string; patch: Partial<Omit<ShotDraft, 'id'>> }
   | { type: 'removeShot'; id: string }
@@ -293,7 +315,7 @@ const INPUT_ACTIONS = new Set<Action['type']>([
   'setRobot', 'setCamera', 'addCamera', 'removeCamera', 'setPlate', 'addPlate', 'removePlate', 'setChainOrder',
   'linkResult', 'clearLink', 'setNestMode', 'setNestNames', 'setCertificate', 'setCertificateUnit', 'setTracker',
   'setTrackerAll', 'setTrackerUnit', 'addStereoImage', 'removeStereoImage', 'setStereoTap', 'setStereoOffset',
-  'addCapture', 'setCapture', 'removeCapture',
+  'addCapture', 'setCapture', 'removeCapture', 'convertUnit',
 ]);
 
 function apply(s: WizardState, a: Action): WizardState {
@@ -465,6 +487,14 @@ function apply(s: WizardState, a: Action): WizardState {
       return { ...s, captures: s.captures.filter((c) => c.id !== a.id) };
     case 'setReference':
       return { ...s, evaluation: { ...s.evaluation, reference: a.value, unit: a.unit !== undefined ? a.unit : s.evaluation.unit } };
+    case 'convertUnit': {
+      // The unit is `to` already; the numbers typed in `from` follow it.
+      const c = (v: Vec3Text) => convertVec(v, a.from, a.to);
+      if (a.target === 'robot') return { ...s, setup: { ...s.setup, reflectorRcs: c(s.setup.reflectorRcs) } };
+      if (a.target === 'certificate') return { ...s, nests: { ...s.nests, certificate: convertVecs(s.nests.certificate, a.from, a.to) } };
+      if (a.target === 'tracker') return { ...s, nests: { ...s.nests, tracker: convertVecs(s.nests.tracker, a.from, a.to) } };
+      return { ...s, evaluation: { ...s.evaluation, reference: c(s.evaluation.reference) } };
+    }
     case 'addShot': {
       const prev = s.evaluation.shots[s.evaluation.shots.length - 1];
       const pose: PoseDraft = prev && prev.pose.kind === 'reflector_yaw'
