@@ -91,18 +91,19 @@ function Stepper() {
         {STEPS.map((s, i) => {
           const st = trueStepStatus(state, i as StepIndex, detail);
           const reachable = !!state.sessionId || i === 0;
-          const mark = st.failing.length ? '!' : st.done && (i !== 0 || state.sessionId) ? '✓' : String(i);
+          const mark = st.failing.length ? '!' : st.skipped ? '–' : st.done && (i !== 0 || state.sessionId) ? '✓' : String(i);
           return (
-            <li key={s.key} className={st.failing.length ? 'failing' : st.done && (i !== 0 || state.sessionId) ? 'done' : ''}>
+            <li key={s.key} className={st.failing.length ? 'failing' : st.skipped ? 'skipped' : st.done && (i !== 0 || state.sessionId) ? 'done' : ''}>
               <button
                 type="button"
                 aria-current={state.step === i ? 'step' : undefined}
                 disabled={!reachable}
                 data-testid={`step-${s.key}`}
                 data-done={st.done ? 'true' : 'false'}
+                data-skipped={st.skipped ? 'true' : undefined}
                 data-failing={st.failing.length ? 'true' : 'false'}
-                aria-label={`${i}. ${s.title}${st.failing.length ? ' (a check fails)' : st.done ? ' (complete)' : ' (incomplete)'}`}
-                title={st.done ? `${s.title}: complete` : `${s.title}: ${st.missing[0] ?? ''}`}
+                aria-label={`${i}. ${s.title}${st.failing.length ? ' (a check fails)' : st.skipped ? ' (optional, skipped)' : st.done ? ' (complete)' : ' (incomplete)'}`}
+                title={st.skipped ? `${s.title}: optional, no shots` : st.done ? `${s.title}: complete` : `${s.title}: ${st.missing[0] ?? ''}`}
                 onClick={() => go(state.sessionId, i as StepIndex, state.readOnly)}
               >
                 <span className="num" aria-hidden="true">{mark}</span>
@@ -127,7 +128,7 @@ function StepNav() {
         ← Back
       </button>
       <span className="status" data-testid="step-status">
-        {st.done ? `${STEPS[state.step].title}: complete` : `Still needed: ${st.missing.slice(0, 2).join('; ')}${st.missing.length > 2 ? ` (+${st.missing.length - 2})` : ''}`}
+        {st.skipped ? `${STEPS[state.step].title}: optional (no shots)` : st.done ? `${STEPS[state.step].title}: complete` : `Still needed: ${st.missing.slice(0, 2).join('; ')}${st.missing.length > 2 ? ` (+${st.missing.length - 2})` : ''}`}
       </span>
       {next !== null && (
         <button type="button" className="btn primary" disabled={!state.sessionId} data-testid="nav-next" onClick={() => go(state.sessionId, next, state.readOnly)}>
@@ -139,7 +140,7 @@ function StepNav() {
 }
 
 function Wizard() {
-  const { state, loading, loadError, refresh, localEdits, discardEdits } = useWizard();
+  const { state, loading, loadError, refresh, localEdits, discardEdits, detail } = useWizard();
   const perms = usePermissions();
   // The service answers again after a lost connection: show what it holds now.
   const up = useReachable();
@@ -152,6 +153,15 @@ function Wizard() {
   useEffect(() => {
     window.scrollTo(0, 0);
   }, [state.step]);
+  // A session the service does not know: no stepper (it would show steps of nothing).
+  if (loadError && !loading && state.sessionId && !detail) {
+    return (
+      <>
+        <Msg kind="error" testid="load-error">{loadError}</Msg>
+        <p><a className="btn" href="#/" data-testid="back-to-list">Back to the calibrations</a></p>
+      </>
+    );
+  }
   return (
     <>
       <Stepper />

@@ -7,6 +7,37 @@ export class ApiError extends Error {
   }
 }
 
+/** A field path of the API in words for the operator: "captures[2].robot_pose" -> "capture 3 robot
+ * pose", "session_id" -> "session" (the path itself stays in ApiError.field for the highlight). */
+export function fieldWords(field: string): string {
+  return field.split('.').map((part) => part
+    .replace(/\[(\d+)\]/g, (_, n: string) => ` ${Number(n) + 1}`)
+    .replace(/_id$/, '')
+    .replace(/^(\w+?)s (\d+)$/, '$1 $2')
+    .replace(/_/g, ' ')).join(' ');
+}
+
+const ROUTE_WORDS: [RegExp, string][] = [
+  [/\/run$/, 'Run'],
+  [/\/revisions$/, 'New revision'],
+  [/\/auth\/login$/, 'the login'],
+  [/\/finalise$/, 'Finalise'],
+];
+
+/** A service message meant for API clients, in the wizard's words: a route ("POST
+ * /api/sessions/3/run") becomes the button that makes that request. */
+export function inWords(message: string): string {
+  return message
+    .replace(/\s*\((?:GET|POST|PUT|PATCH|DELETE) (\/api\/[^\s)]*)\)/g, (_, path: string) => {
+      const w = ROUTE_WORDS.find(([re]) => re.test(path));
+      return w ? ` (${w[1]})` : '';
+    })
+    .replace(/(?:with )?(?:GET|POST|PUT|PATCH|DELETE) (\/api\/[^\s),;]*)/g, (_, path: string) => {
+      const w = ROUTE_WORDS.find(([re]) => re.test(path));
+      return w ? `with ${w[1]}` : 'in the wizard';
+    });
+}
+
 /** Turn a service error body into one line for the operator. Accepts FastAPI's {"detail": str},
  * {"detail": [{"loc": [...], "msg": ...}]} (422), and {"detail"|"error": {"message", "field"}}. */
 export function errorMessage(status: number, body: unknown, fallback: string): { message: string; field: string | null } {
@@ -15,9 +46,15 @@ export function errorMessage(status: number, body: unknown, fallback: string): {
     return typeof f === 'string' && f ? f : null;
   };
   const fromObj = (o: Record<string, unknown>): { message: string; field: string | null } | null => {
-    const msg = o.message ?? o.msg ?? o.detail ?? o.error;
-    if (typeof msg === 'string') {
+    const raw = o.message ?? o.msg ?? o.detail ?? o.error;
+    if (typeof raw === 'string') {
       const field = pickField(o);
+      // A role refusal: who is signed in, and who may.
+      if (field === 'role' && typeof o.role === 'string' && Array.isArray(o.required)) {
+        return { message: `You are signed in as ${o.role}; this needs ${(o.required as string[]).join(' or ')} (reviewers sign off; operators edit).`, field };
+      }
+      const msg = inWords(raw);
+      const words = field ? fieldWords(field) : null;
       const extra: string[] = [];
       if (Array.isArray(o.missing) && o.missing.length) {
         const items = (o.missing as unknown[]).map((m) => (m && typeof m === 'object' ? String((m as Record<string, unknown>).message ?? (m as Record<string, unknown>).field ?? '') : String(m)));
@@ -25,10 +62,11 @@ export function errorMessage(status: number, body: unknown, fallback: string): {
       }
       if (typeof o.accepted === 'string') extra.push(`accepted: ${o.accepted}`);
       const file = typeof o.file === 'string' && o.file ? `${o.file}: ` : '';
-      const text = `${file}${field && !msg.includes(field) ? `${field}: ` : ''}${msg}${extra.length ? ` (${extra.join('; ')})` : ''}`;
+      const named = !words || msg.includes(field!) || msg.toLowerCase().includes(words.toLowerCase()) || ['session', 'image', 'file', 'role', 'authorization'].includes(words);
+      const text = `${file}${named ? '' : `${words}: `}${msg}${extra.length ? ` (${extra.join('; ')})` : ''}`;
       return { message: text, field };
     }
-    if (msg && typeof msg === 'object') return fromAny(msg);
+    if (raw && typeof raw === 'object') return fromAny(raw);
     return null;
   };
   const fromAny = (b: unknown): { message: string; field: string | null } | null => {

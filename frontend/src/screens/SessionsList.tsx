@@ -240,6 +240,11 @@ function FiguresCells(props: { r: SessionSummary }) {
       <td className="sessions-figures" data-testid={`figures-${id}`}>
         ({f.translation_mm.map((x) => fmt(x, 1)).join(', ')}) mm, {fmt(f.rotation_angle_deg, 2)}°
         {f.solution !== 'sequential' && <span className="hint"> {f.solution}</span>}
+        {f.sigma_translation_mm && (
+          <div className="hint" data-testid={`sigma-${id}`}>
+            σ ≤ {fmt(Math.max(...f.sigma_translation_mm), 2)} mm{f.sigma_rotation_deg ? `, ${fmt(Math.max(...f.sigma_rotation_deg), 3)}°` : ''} (largest axis, 1σ)
+          </div>
+        )}
       </td>
       <td className="sessions-figures" data-testid={`eperp-${id}`}>{f.e_perp_mean_mm === null || f.e_perp_mean_mm === undefined ? '—' : `${fmt(f.e_perp_mean_mm, 2)} mm`}</td>
       <td data-testid={`worst-${id}`}>

@@ -76,6 +76,8 @@ describe('step badges from the server and the checks', () => {
     } as unknown as S['SessionDetail'];
     const fresh = { ...initialState(), sessionId: '9' };
     expect(trueStepStatus(fresh, 4, empty).done).toBe(false);
+    expect(trueStepStatus(fresh, 4, empty).skipped).toBe(true);
+    expect(trueStepStatus(fresh, 4, empty).missing).toEqual([]);
     const cap = trueStepStatus(fresh, 3, empty);
     expect(cap.missing).not.toContain('run the calibration');
     expect(cap.missing[0]).toBe('at least one robot capture');

@@ -97,9 +97,10 @@ export function serverMissing(detail: Detail | null, step: StepIndex): string[] 
 
 /** The step's status for the stepper and the bottom bar: the local draft's gaps, what the service
  * still lacks for this step, items not stored yet, and failing checks of the latest result. */
-export function trueStepStatus(s: WizardState, step: StepIndex, detail: Detail | null): StepStatus & { failing: Check[] } {
+export function trueStepStatus(s: WizardState, step: StepIndex, detail: Detail | null): StepStatus & { failing: Check[]; skipped?: boolean } {
   const local = stepStatus(s, step);
   const missing = [...local.missing];
+  let skipped = false;
   const add = (m: string) => { if (!missing.includes(m)) missing.push(m); };
   if (s.sessionId && detail) {
     switch (step) {
@@ -121,7 +122,9 @@ export function trueStepStatus(s: WizardState, step: StepIndex, detail: Detail |
         break;
       case 4: {
         const ev = detail.evaluation;
-        if (!ev?.shots.length) add('optional: add evaluation shots (none stored)');
+        // Optional: with no shot stored or typed it is skipped (neither ✓ nor missing).
+        if (!ev?.shots.length && !s.evaluation.shots.length) skipped = true;
+        else if (!ev?.shots.length) add('add the evaluation shots to the session');
         else if (!ev.reference_point_tcs) add('the reference point');
         if (s.evaluation.shots.some((x) => !x.itemId && !x.image?.itemId)) add('add the new shot to the session');
         break;
@@ -136,5 +139,6 @@ export function trueStepStatus(s: WizardState, step: StepIndex, detail: Detail |
   }
   const failing = checksOfStep(s.result, step).filter((c) => c.status === 'fail');
   for (const c of failing) add(`check ${c.id} fails: ${c.message}`);
-  return { done: missing.length === 0, missing, failing };
+  // A skipped optional step is not done (no ✓) and lacks nothing.
+  return { done: missing.length === 0 && !skipped, missing, failing, ...(skipped && !missing.length ? { skipped } : {}) };
 }
