@@ -462,8 +462,8 @@ def _mb(n: int) -> str:
 
 @_service_errors
 def cmd_delete_session(args) -> int:
-    from .audit import cli_actor
-    from .deletion import delete_sessions, vacuum
+    from .audit import cli_actor  # deferred: the maintenance commands' --help loads no FastAPI (store, auth, audit)
+    from .deletion import delete_sessions, vacuum  # deferred: as above (deletion records to the audit)
 
     dbm = _open(args)
     try:
@@ -481,8 +481,8 @@ def cmd_delete_session(args) -> int:
 
 @_service_errors
 def cmd_prune_images(args) -> int:
-    from .audit import cli_actor
-    from .deletion import prune_images, vacuum
+    from .audit import cli_actor  # deferred: the maintenance commands' --help loads no FastAPI (store, auth, audit)
+    from .deletion import prune_images, vacuum  # deferred: as above (deletion records to the audit)
 
     dbm = _open(args)
     try:
