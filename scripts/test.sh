@@ -4,6 +4,13 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh || { echo "install failed"; exit 1; }
 rc=0
+# The Python suites run in CHAINCAL_TEST_WORKERS processes (pytest-xdist; default 2, one per core of
+# the CI machine; 1 = in this process): most tests wait on a real server or a subprocess, so two
+# test processes keep both cores busy. A module's tests stay in one process (--dist loadfile), so
+# its module-scoped server and bundles are made once.
+WORKERS=${CHAINCAL_TEST_WORKERS:-2}
+PARALLEL=""
+[ "$WORKERS" -gt 1 ] && PARALLEL="-n $WORKERS --dist loadfile"
 if [ -f package.json ]; then
   npm run --silent test:unit || rc=1
   npm run --silent test:e2e || rc=1
@@ -20,7 +27,7 @@ if [ "${CHAINCAL_TEST_POSTGRES:-1}" = 1 ]; then
     trap 'bash scripts/pg.sh stop' EXIT
     echo "test: service suites against PostgreSQL ..."
     CHAINCAL_TEST_STORE=postgres CHAINCAL_TEST_PG_URL="$(bash scripts/pg.sh url)" \
-      .venv/bin/python -m pytest -q -p no:cacheprovider tests/test_service_api.py \
+      .venv/bin/python -m pytest -q -p no:cacheprovider $PARALLEL tests/test_service_api.py \
       tests/test_service_jobs.py tests/test_service_fleet.py tests/test_service_migrations.py \
       tests/test_service_backup.py tests/test_service_refusals.py tests/test_service_store.py \
       tests/test_durability.py tests/test_security.py tests/test_security_hardening.py \
@@ -32,5 +39,5 @@ if [ "${CHAINCAL_TEST_POSTGRES:-1}" = 1 ]; then
   fi
 fi
 # Python last, every test on SQLite: its closing line ("N passed") is the summary CI reads.
-.venv/bin/python -m pytest -q -p no:cacheprovider || rc=1
+.venv/bin/python -m pytest -q -p no:cacheprovider $PARALLEL || rc=1
 exit $rc
