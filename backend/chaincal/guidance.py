@@ -200,10 +200,10 @@ class Session:
         sel = np.concatenate([np.arange(sl.start, sl.stop) for _, o, sl in rows.rows if id(o) in mine]
                              or [np.zeros(0, int)])
         if len(sel):
-            Jr = jacobian(rows, x)[sel]
+            Jr, Dr = self._new_rows(rows, x, plates, list(new_images), starts, blocks, new_captures, sel)
             N += Jr.T @ Jr
             if rows.consider:
-                JtD += Jr.T @ consider_jacobian(rows, x)[sel]
+                JtD += Jr.T @ Dr
         Ninv = np.linalg.inv(N)
         C = random_covariance(Ninv, rows)
         if rows.consider:
@@ -212,6 +212,29 @@ class Session:
         scales = {k.split(":")[1]: math.sqrt(max(float(Ninv[sl, sl][0, 0]), 0.0))
                   for k, sl in rows.slices.items() if k.startswith("scale:")}
         return Prediction(d[3:].tolist(), d[:3].tolist(), scales, C)
+
+    def _new_rows(self, rows: Problem, x: np.ndarray, plates, images, starts, blocks, new_captures, sel):
+        """``(J, dr/dc)`` of the added rows ``sel`` of ``rows`` (columns in its layout).
+
+        Computed on a problem that holds only the added observations and new image blocks
+        ``images`` (the consider derivatives
+        are central differences of the residuals: evaluating the whole session's rows for each
+        candidate cost ten times more); the whole problem when its block sizes differ."""
+        base = self.prob
+        small = Problem(base.ref, plates, images, blocks, [], new_captures, base.refl_rcs, base.s, starts,
+                        base.consider, base.scales)
+        if any(rows.slices[k].stop - rows.slices[k].start != sl.stop - sl.start for k, sl in small.slices.items()):
+            D = consider_jacobian(rows, x)[sel] if rows.consider else np.zeros((len(sel), 0))
+            return jacobian(rows, x)[sel], D
+        xs = transfer(rows, x, small)
+        mine = {id(o) for o in [*blocks, *new_captures]}
+        ssel = np.concatenate([np.arange(sl.start, sl.stop) for _, o, sl in small.rows if id(o) in mine])
+        Js = jacobian(small, xs)[ssel]
+        J = np.zeros((len(ssel), rows.n))
+        for k, sl in small.slices.items():
+            J[:, rows.slices[k]] = Js[:, sl]
+        D = _consider_forward(small, xs)[ssel] if rows.consider else np.zeros((len(ssel), 0))
+        return J, D
 
     # ---- candidates
     def chain_candidates(self) -> list[dict]:
@@ -431,6 +454,20 @@ class Session:
         return {"frame": "TCS (levelled: x, y horizontal), mm",
                 "plates": [{"name": p, "centre_tcs": self._tcs(self.centre(p))} for p in self.specs],
                 "chain_images": chain, "captures": caps}
+
+
+def _consider_forward(prob: Problem, x: np.ndarray) -> np.ndarray:
+    """:func:`chaincal.adjust.report.consider_jacobian` by forward differences (k + 1 residual
+    evaluations instead of 2k; the step is 1e-3 of each consider sigma, so the difference from
+    the central one is far below the prediction's other approximations) for the added rows."""
+    out = np.zeros((prob.m, len(prob.consider)))
+    r0 = prob.residuals(x, np.zeros(len(prob.consider)))
+    for i, (_, _, sig) in enumerate(prob.consider):
+        e = np.zeros(len(prob.consider))
+        h = max(sig, 1e-9) * 1e-3
+        e[i] = h
+        out[:, i] = (prob.residuals(x, e) - r0) / h
+    return out
 
 
 def _solved(bundle: Bundle, result: dict, settings: AdjustSettings | None):
