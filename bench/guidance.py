@@ -4,7 +4,7 @@
 3 evaluation shots so that shot candidates are generated too): the wall time of ``GET
 /api/sessions/{id}/next-best`` through a real service (``python -m chaincal.service serve``; the
 bundle imported and run there; each request with another ``limit`` so that none is answered from
-the service's cache), and the seconds of :func:`chaincal.guidance.next_best` (the core) in this
+the service's cache; with the CPU seconds the service process spent on it), and the seconds of :func:`chaincal.guidance.next_best` (the core) in this
 process, first call and median of ``--repeat`` more, with the load average.
 
     .venv/bin/python bench/guidance.py --timing [--scale 0.4] [--repeat 3]
@@ -120,6 +120,12 @@ def _zip(folder: Path) -> bytes:
     return buf.getvalue()
 
 
+def _cpu_seconds(pid: int) -> float:
+    """CPU seconds (user + system) the process ``pid`` has used so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def service_timing(folder: Path, repeat: int, tmp: Path) -> None:
     """Wall time of GET /next-best through a real service on the session of ``folder``."""
     import httpx  # deferred: only the --timing run talks HTTP
@@ -150,11 +156,12 @@ def service_timing(folder: Path, repeat: int, tmp: Path) -> None:
             while (j := c.get(f"/api/jobs/{job}").json())["state"] not in ("succeeded", "failed"):
                 time.sleep(0.2)
             assert j["state"] == "succeeded", j
-            walls = []
+            walls, cpus = [], []
             for k in range(repeat + 1):  # another limit each time: not from the service's cache
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), _cpu_seconds(proc.pid)
                 r = c.get(f"/api/sessions/{sid}/next-best", params={"limit": 10 + k})
                 walls.append(time.perf_counter() - t0)
+                cpus.append(_cpu_seconds(proc.pid) - c0)
                 r.raise_for_status()
             kinds = sorted({c["kind"] for c in r.json()["candidates"]})
             t0 = time.perf_counter()
@@ -163,8 +170,9 @@ def service_timing(folder: Path, repeat: int, tmp: Path) -> None:
     finally:
         proc.terminate()
         proc.wait(30)
-    print(f"GET /api/sessions/{{id}}/next-best through the service: first {walls[0]:.2f} s, median of {repeat} more "
-          f"{statistics.median(walls[1:]):.2f} s, cached {cached:.3f} s ({r.json()['n_offered']} candidates: "
+    print(f"GET /api/sessions/{{id}}/next-best through the service: first {walls[0]:.2f} s (service cpu "
+          f"{cpus[0]:.2f} s), median of {repeat} more {statistics.median(walls[1:]):.2f} s (cpu "
+          f"{statistics.median(cpus[1:]):.2f} s), cached {cached:.3f} s ({r.json()['n_offered']} candidates: "
           f"{', '.join(kinds)}; load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores)")
 
 
