@@ -47,6 +47,9 @@ async function tablet(vp, name) {
   await tid('login-password').fill(PASSWORD);
   await tid('login-submit').click();
   await tid('user-name').waitFor();
+  // Logged in, the top bar is one row, also on a portrait tablet.
+  const bar = await page.locator('header.topbar').evaluate((e) => e.getBoundingClientRect().height);
+  assert.ok(bar < 70, `the top bar is ${bar} px high (two rows)`);
   return { ctx, page, tid };
 }
 

@@ -113,6 +113,12 @@ export function setUnauthorizedHandler(f: (() => void) | null): void {
   onUnauthorized = f;
 }
 
+/** The one line an operator sees for any error: the service's message (in words), or the
+ * error's own message. */
+export function messageOf(e: unknown): string {
+  return e instanceof Error ? e.message : String(e);
+}
+
 /** Whether the service answered the latest request (false: a network error, the tablet or the
  * service is offline). Listeners hear every change; the wizard's connection banner uses it. */
 let reachable = true;

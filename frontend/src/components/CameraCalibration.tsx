@@ -3,7 +3,7 @@
  * images are the least the service accepts; ten or more, tilted and covering the whole image, are
  * recommended. "Use" copies the intrinsics into the camera form. */
 import { useState } from 'react';
-import { ApiError, request } from '../api/client';
+import { request, messageOf } from '../api/client';
 import type { components } from '../api/schema';
 import { DICTIONARY_SIZES } from '../lib/plates';
 import { fmt, parseNumber } from '../lib/units';
@@ -98,7 +98,7 @@ export function CameraCalibration(props: {
     try {
       setResult(await calibrateCamera(files, spec, { name: name.trim() || k, store, fixK3 }));
     } catch (e) {
-      setError(e instanceof ApiError || e instanceof Error ? e.message : String(e));
+      setError(messageOf(e));
     } finally {
       setBusy(false);
     }

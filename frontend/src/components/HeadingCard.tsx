@@ -2,7 +2,7 @@
  * (three or more). The service fits a circle and estimates the yaw offset between the IMU heading
  * and the TCS; poses may then give the IMU heading instead of the TCS yaw. */
 import { useState } from 'react';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { api } from '../api/service';
 import { fmt, parseNumber, type LengthUnit } from '../lib/units';
 import { useWizard } from '../state/context';
@@ -34,7 +34,7 @@ export function HeadingCard() {
       setImu('');
       await refresh();
     } catch (e) {
-      setError(e instanceof ApiError || e instanceof Error ? e.message : String(e));
+      setError(messageOf(e));
     } finally {
       setBusy(false);
     }

@@ -2,7 +2,7 @@
  * mode) nothing is asked; otherwise a login (name, password) sets the service's session cookie and
  * the CSRF token that every change sends back. */
 import { useCallback, useEffect, useState, type ReactNode } from 'react';
-import { ApiError, setCsrfToken, setUnauthorizedHandler } from '../api/client';
+import { ApiError, setCsrfToken, setUnauthorizedHandler, messageOf } from '../api/client';
 import { api, type Me } from '../api/service';
 import { Card, Msg, TextField } from './ui';
 
@@ -18,7 +18,7 @@ export function useAuth() {
     } catch (e) {
       // An older service without /api/auth: act as open mode.
       if (e instanceof ApiError && e.status === 404) setMe({ authenticated: true, open_mode: true, csrf_header: 'X-CSRF-Token' } as Me);
-      else setError(e instanceof ApiError ? e.message : String(e));
+      else setError(messageOf(e));
     }
   }, []);
   useEffect(() => {
@@ -51,7 +51,7 @@ export function LoginGate(props: { children: ReactNode; auth: ReturnType<typeof 
               setCsrfToken(m.csrf_token ?? null);
               setMe(m);
             } catch (err) {
-              setMsg(err instanceof ApiError ? err.message : String(err));
+              setMsg(messageOf(err));
             } finally {
               setBusy(false);
             }

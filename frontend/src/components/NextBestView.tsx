@@ -6,7 +6,7 @@
  * enter the adjustment). It reloads whenever the session's newest result or its number of images changes
  * (the wizard re-reads the session after each upload and run), without a page reload. */
 import { useEffect, useState } from 'react';
-import { ApiError, request } from '../api/client';
+import { request, messageOf } from '../api/client';
 import type { components } from '../api/schema';
 import { useWizard } from '../state/context';
 import { Card, Msg } from './ui';
@@ -119,7 +119,7 @@ export function NextBestView(props: { prefer?: Kind }) {
     fetchNextBest(sid).then((r) => {
       if (live) { setNb(r); setError(null); }
     }, (e) => {
-      if (live) { setNb(null); setError(e instanceof ApiError ? e.message : String(e)); }
+      if (live) { setNb(null); setError(messageOf(e)); }
     });
     return () => { live = false; };
   }, [sid, rid, images]);

@@ -1,7 +1,7 @@
 /** The robot pose of a capture or shot: the tracker reading of the robot's reflector and its heading
  * (zero roll and pitch, levelled tracker), or the whole H_tcs_rcs. */
 import { useState } from 'react';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { api } from '../api/service';
 import { convertText, convertVec, type PoseDraft } from '../state/wizard';
 import { AngleUnitSelect, FileButton, LengthUnitSelect, Msg, Segmented, TextField, Vec3Field } from './ui';
@@ -60,7 +60,7 @@ export function PoseFields(props: { value: PoseDraft; onChange: (p: PoseDraft) =
                     props.onChange({ kind: 'matrix', matrix: r.H.map((row) => row.join(' ')).join('\n'), unit: 'mm' });
                     setImportMsg({ kind: 'ok', text: `Read ${r.file} (translation in mm).` });
                   } catch (e) {
-                    setImportMsg({ kind: 'error', text: e instanceof ApiError ? e.message : String(e) });
+                    setImportMsg({ kind: 'error', text: messageOf(e) });
                   }
                 }}
               />

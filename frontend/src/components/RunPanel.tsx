@@ -2,23 +2,16 @@
  * (/api/jobs/{id}/events; polling GET /api/jobs/{id} if the stream drops) with a progress bar,
  * and fetch the result when the job has succeeded. */
 import { useCallback, useEffect, useRef, useState } from 'react';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { api, jobEventsUrl } from '../api/service';
 import { useWizard } from '../state/context';
+import { jobErrorText } from '../state/hydrate';
 import type { JobState } from '../state/wizard';
 import { ProgressBar } from './charts';
 import { Msg } from './ui';
 
-function jobError(e: unknown): string | null {
-  if (!e) return null;
-  if (typeof e === 'string') return e;
-  if (typeof e === 'object') {
-    const o = e as Record<string, unknown>;
-    const msg = typeof o.message === 'string' ? o.message : JSON.stringify(o);
-    return [o.file, o.field].filter(Boolean).length ? `${[o.file, o.field].filter(Boolean).join(': ')}: ${msg}` : msg;
-  }
-  return String(e);
-}
+/** A job's error as one line (the same text as the session's stored jobs show). */
+const jobError = jobErrorText;
 
 export function parseJobEvent(data: string): Partial<JobState> | null {
   try {
@@ -56,7 +49,7 @@ export function useJobFollower() {
         const r = await api.result(state.sessionId);
         dispatch({ type: 'result', result: r });
       } catch (e) {
-        dispatch({ type: 'notice', notice: { kind: 'error', text: e instanceof ApiError ? e.message : String(e) } });
+        dispatch({ type: 'notice', notice: { kind: 'error', text: messageOf(e) } });
       }
       void refresh();
     }
@@ -141,7 +134,7 @@ export function RunPanel(props: { label?: string; disabled?: boolean; testid?: s
       dispatch({ type: 'job', job: js });
       follow(js.id);
     } catch (e) {
-      setError(e instanceof ApiError ? e.message : String(e));
+      setError(messageOf(e));
     } finally {
       starting.current = false;
       setSending(false);

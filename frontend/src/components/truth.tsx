@@ -2,7 +2,7 @@
  * stored / edited / empty state of an item, a confirmation dialog, and the *New revision* action
  * where the service asks for one. */
 import { useState, type ReactNode } from 'react';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { api } from '../api/service';
 import { navigate } from '../route';
 import type { Check, SyncState } from '../state/truth';
@@ -109,7 +109,7 @@ export function RevisionAction(props: { sessionId: string; step: number; testid?
             const d = await api.revise(props.sessionId);
             navigate({ page: 'session', id: String(d.id), step: Math.min(5, Math.max(0, props.step)) as 0, view: false });
           } catch (e) {
-            setError(e instanceof ApiError ? e.message : String(e));
+            setError(messageOf(e));
           } finally {
             setBusy(false);
           }

@@ -1,4 +1,5 @@
 import { useState } from 'react';
+import { messageOf } from '../api/client';
 
 /**
  * Busy flag and error message of a card's service actions. `act(fn)` makes a handler that clears
@@ -14,7 +15,7 @@ export function useAction(initialError: string | null = null) {
     try {
       await fn();
     } catch (e) {
-      setError(e instanceof Error ? e.message : String(e));
+      setError(messageOf(e));
     } finally {
       setBusy(false);
     }

@@ -1,6 +1,6 @@
 /** Who changed what and when: GET /api/sessions/{id}/audit (oldest first). */
 import { useEffect, useState } from 'react';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { Msg } from '../components/ui';
 import { resultsApi, type AuditEvent } from './api';
 import './results.css';
@@ -22,7 +22,7 @@ export function AuditTrail(props: { sessionId: string | number; refreshKey?: unk
   const [error, setError] = useState<string | null>(null);
   useEffect(() => {
     let live = true;
-    resultsApi.audit(props.sessionId).then((r) => live && setRows(r)).catch((e) => live && setError(e instanceof ApiError ? e.message : String(e)));
+    resultsApi.audit(props.sessionId).then((r) => live && setRows(r)).catch((e) => live && setError(messageOf(e)));
     return () => { live = false; };
   }, [props.sessionId, props.refreshKey]);
   if (error) return <Msg kind="error" testid={`${tid}-error`}>{error}</Msg>;

@@ -4,7 +4,7 @@
  * several images can lose a bad one (the run leaves it out with a warning); a link without a
  * usable image stops the run. */
 import { useEffect, useRef, useState } from 'react';
-import { ApiError, isUnreachable } from '../api/client';
+import { isUnreachable, messageOf } from '../api/client';
 import { clearLost, markLost } from '../components/Connection';
 import { api } from '../api/service';
 import { ChainGraph, type LinkStatus } from '../components/charts';
@@ -49,7 +49,7 @@ export function ChainStep() {
             const j = judgeDetections(d, l.plates, 0.5, pairs);
             dispatch({ type: 'linkDetections', index, imageId: li.image.imageId, found: j.found, flags: j.flags });
           })
-          .catch((e) => dispatch({ type: 'linkDetections', index, imageId: li.image.imageId, found: [], flags: [{ code: 'error', message: e instanceof ApiError ? e.message : String(e) }] }));
+          .catch((e) => dispatch({ type: 'linkDetections', index, imageId: li.image.imageId, found: [], flags: [{ code: 'error', message: messageOf(e) }] }));
       }
     });
   }, [state.chain.links, state.sessionId, dispatch, pairs]);
@@ -88,7 +88,7 @@ export function ChainStep() {
         dispatch({ type: 'linkError', index, error: `${file.name} was not stored: the connection to the service was lost. Retry sends it again (once the service answers; nothing is stored twice).` });
         return;
       }
-      dispatch({ type: 'linkError', index, error: e instanceof ApiError ? e.message : String(e) });
+      dispatch({ type: 'linkError', index, error: messageOf(e) });
       if (await onStale(e, `${replaces ? 'replace' : 'add'} the image of link ${index + 1}`)) return;
       // The page shows what the service holds, whatever was refused.
       void refresh();
@@ -124,7 +124,7 @@ export function ChainStep() {
       await refresh();
     } catch (e) {
       if (await onStale(e, `remove ${li.image.fileName} from link ${index + 1}`)) return;
-      dispatch({ type: 'linkError', index, error: e instanceof ApiError ? e.message : String(e) });
+      dispatch({ type: 'linkError', index, error: messageOf(e) });
     }
   };
 

@@ -2,7 +2,7 @@
  * point tapped on a zoomable crop, optionally refined to a circular mark's centre); e_perp and
  * e_px per shot and the offset scatter plot, as the paper defines them (Eqs. 2, 3). */
 import { useState } from 'react';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { api } from '../api/service';
 import { OffsetScatter } from '../components/charts';
 import { PointPicker } from '../components/images';
@@ -93,7 +93,7 @@ export function EvaluationStep() {
       await refresh();
       setRefSaved(true);
     } catch (e) {
-      setRefError(e instanceof ApiError || e instanceof Error ? e.message : String(e));
+      setRefError(messageOf(e));
     }
   };
   return (

@@ -3,7 +3,7 @@
  * imported from a SpatialAnalyzer-style export with the unit chosen explicitly), and the
  * registration residual of each nest against the tolerance. */
 import { useEffect, useMemo, useState } from 'react';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { api } from '../api/service';
 import { PointPicker } from '../components/images';
 import { Card, FileButton, LengthUnitSelect, Msg, MissingList, Segmented, TextField, Vec3Field } from '../components/ui';
@@ -61,7 +61,7 @@ export function NestsStep() {
       setAnyway(false);
       setSaved('Nests and tracker readings saved.');
     } catch (e) {
-      setError(e instanceof ApiError || e instanceof Error ? e.message : String(e));
+      setError(messageOf(e));
     } finally {
       setSaving(false);
     }
@@ -187,7 +187,7 @@ function StereoForm() {
                   dispatch({ type: 'addStereoImage', image: { imageId: String(img.id), fileName: f.name, width: img.width, height: img.height } });
                 }
               } catch (e) {
-                setError(e instanceof ApiError ? e.message : String(e));
+                setError(messageOf(e));
               } finally {
                 setBusy(false);
               }
@@ -217,7 +217,7 @@ function StereoForm() {
                     if (img.image.itemId) await refresh();
                   } catch (e) {
                     if (await onStale(e, `remove the stereo image ${img.image.fileName}`)) return;
-                    setError(e instanceof ApiError ? e.message : String(e));
+                    setError(messageOf(e));
                   }
                 }}
               >
@@ -308,7 +308,7 @@ function TrackerCard() {
                   await refresh();
                 } catch (e) {
                   if (await onStale(e, `remove the stored reading of nest ${x}`)) return;
-                  setRemoveError(e instanceof ApiError ? e.message : String(e));
+                  setRemoveError(messageOf(e));
                 }
               }}
             >

@@ -2,7 +2,7 @@
  * H_ccs_rcs (covariance propagation of the joint adjustment, optional Monte Carlo), its budget
  * and a recommendation (POST /api/plan). */
 import { useRef, useState } from 'react';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { Badge, Card, Msg, TextField } from '../components/ui';
 import { parseNumber } from '../lib/units';
 import { BudgetChart, BudgetTable } from '../results/Adjustment';
@@ -76,7 +76,7 @@ export function PlannerPage() {
       const r = await resultsApi.plan({ scale: sc!, corner_sigma_px: cs!, candidates: built.map((b) => b.design!) }, ac.signal);
       setOut(r);
     } catch (e) {
-      if ((e as Error).name !== 'AbortError') setError(e instanceof ApiError ? e.message : String(e));
+      if ((e as Error).name !== 'AbortError') setError(messageOf(e));
     } finally {
       if (abort.current === ac) setBusy(false);
     }

@@ -1,7 +1,7 @@
 /** Step 5: summary, the joint adjustment (sigma, budget, outliers), the embedded 3D view,
  * warnings, downloads (result JSON, session bundle zip), the audit trail; finalise. */
 import { useEffect, useState } from 'react';
-import { ApiError } from '../api/client';
+import { ApiError, messageOf } from '../api/client';
 import { api, bundleUrl, resultUrl } from '../api/service';
 import { ChainGraph } from '../components/charts';
 import { PoseView } from '../components/PoseView';
@@ -79,7 +79,7 @@ export function ResultStep() {
       {finalised && <RevisionAction sessionId={id} step={5} testid="result-new-revision" />}
       <Card title="Summary" testid="result-summary">
         <dl className="kv">
-          <dt>Session</dt><dd data-testid="result-session">{id}{state.name ? ` — ${state.name}` : ''}{r.name ? ` (${r.name})` : ''}</dd>
+          <dt>Session</dt><dd data-testid="result-session">{id}{state.name ? ` — ${state.name}` : ''}{r.name && r.name !== state.name ? ` (result of “${r.name}”)` : ''}</dd>
           <dt>Robot</dt><dd>{state.setup.robotName || detail?.robot.name || '—'}</dd>
           <dt>State</dt><dd>{detail?.state ?? '—'} {finalised && <Badge kind="ok" testid="finalised-badge">finalised {new Date(finalised.finalised_at).toLocaleString()}</Badge>}</dd>
           <dt>Chain</dt><dd>{path.join(' → ')} ({r.calibration_object?.n_links ?? path.length - 1} links)</dd>
@@ -202,7 +202,7 @@ function FinaliseCard(props: { sessionId: string; checks: Check[]; stale: string
         setError(reason.trim() ? (e as ApiError).message : null);
       } else {
         setOpen(false);
-        setError(e instanceof ApiError ? e.message : String(e));
+        setError(messageOf(e));
         // A result of other inputs: re-read the session, which then offers to run again.
         if (e instanceof ApiError && e.status === 409 && e.field === 'result_id') await props.onDone();
       }

@@ -1,7 +1,7 @@
 /** The history of one robot: its calibrations over time, the drift of H_ccs_rcs against the first
  * one per CCS axis with each calibration's 1-sigma band, and whether the camera looks moved. */
 import { useEffect, useState } from 'react';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { api, type RobotHistory, type RobotHistoryEntry } from '../api/service';
 import { Badge, Card, Msg } from '../components/ui';
 import { navigate } from '../route';
@@ -15,7 +15,7 @@ export function RobotHistoryPage(props: { id: string }) {
   const [error, setError] = useState<string | null>(null);
   useEffect(() => {
     let live = true;
-    api.robotHistory(props.id).then((r) => live && setH(r)).catch((e) => live && setError(e instanceof ApiError ? e.message : String(e)));
+    api.robotHistory(props.id).then((r) => live && setH(r)).catch((e) => live && setError(messageOf(e)));
     return () => {
       live = false;
     };

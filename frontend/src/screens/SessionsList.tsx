@@ -2,7 +2,7 @@
  * continue one. The list comes a page of PAGE rows at a time, newest first; "More" asks for the
  * next page after the last row shown (keyset paging), so the wizard never asks for everything. */
 import { useEffect, useMemo, useState } from 'react';
-import { ApiError } from '../api/client';
+import { ApiError, messageOf } from '../api/client';
 import { api, type RobotOut, type SessionSummary } from '../api/service';
 import { Badge, Card, FileButton, Msg } from '../components/ui';
 import { navigate } from '../route';
@@ -58,7 +58,7 @@ export function SessionsList() {
       if (e instanceof ApiError && e.field === 'robot_name' && !name) {
         setPending(f); // ask for the robot's name, then import again
       } else {
-        setImportMsg({ kind: 'error', text: e instanceof ApiError ? e.message : String(e) });
+        setImportMsg({ kind: 'error', text: messageOf(e) });
       }
     } finally {
       setBusy(false);
@@ -85,7 +85,7 @@ export function SessionsList() {
         setRows(p.rows);
         setMore(p.more);
       })
-      .catch((e) => live && setError(e instanceof ApiError ? e.message : String(e)));
+      .catch((e) => live && setError(messageOf(e)));
     return () => {
       live = false;
     };
@@ -100,7 +100,7 @@ export function SessionsList() {
       setRows([...rows, ...p.rows]);
       setMore(p.more);
     } catch (e) {
-      setError(e instanceof ApiError ? e.message : String(e));
+      setError(messageOf(e));
     } finally {
       setLoadingMore(false);
     }
@@ -187,7 +187,7 @@ export function SessionsList() {
                 {rows.map((r) => (
                   <tr key={r.id} data-testid={`session-row-${r.id}`}>
                     <td>
-                      <strong>{r.id}</strong> {r.name ?? ''}
+                      <strong>{r.id}</strong> <span className="row-name" title={r.name ?? undefined}>{r.name ?? ''}</span>
                       {r.revision > 1 && <span className="hint"> rev. {r.revision}</span>}
                     </td>
                     <td><a href={`#/robots/${r.robot.id}`} data-testid={`robot-link-${r.id}`}>{r.robot.name ?? `robot ${r.robot.id}`}</a></td>
@@ -272,7 +272,7 @@ function NewRevisionButton(props: { id: number }) {
             const d = await api.revise(props.id);
             navigate({ page: 'session', id: String(d.id), step: 0, view: false });
           } catch (e) {
-            setError(e instanceof ApiError ? e.message : String(e));
+            setError(messageOf(e));
           } finally {
             setBusy(false);
           }

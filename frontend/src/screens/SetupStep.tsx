@@ -2,7 +2,7 @@
  * images of a plate), plates with id ranges and a printable board of each, or an earlier
  * calibration object reused. Creating the session sends all of it at once. */
 import { useEffect, useState } from 'react';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { api, type CameraOut, type ObjectSummary, type RobotOut } from '../api/service';
 import { BoardPrint } from '../components/BoardPrint';
 import { CameraCalibration, type PlateOption } from '../components/CameraCalibration';
@@ -35,7 +35,7 @@ export function SetupStep() {
       setFixMsg({ kind: 'ok', what, text: `Stored: ${what}.${detail?.latest_result_id ? ' The latest result was computed with the old value: run the calibration again.' : ''}` });
     } catch (e) {
       if (await onStale(e, `store ${what}`)) return;
-      setFixMsg({ kind: 'error', what, text: e instanceof Error ? e.message : String(e) });
+      setFixMsg({ kind: 'error', what, text: messageOf(e) });
     } finally {
       setFixing(false);
     }
@@ -105,7 +105,7 @@ export function SetupStep() {
       navigate({ page: 'session', id, step: 0, view: false }, true);
       navigate({ page: 'session', id, step: 1, view: false });
     } catch (e) {
-      setError(e instanceof ApiError || e instanceof Error ? e.message : String(e));
+      setError(messageOf(e));
     } finally {
       setBusy(false);
     }
@@ -335,7 +335,7 @@ function CameraForm(props: { camera: CameraDraft; stored: CameraOut[]; locked: b
                 fill(cam, cam.source ?? `${r.source_format}: ${f.name}`);
                 setMsg({ kind: 'ok', text: `Imported ${r.source_format} (${f.name}): ${cam.width}×${cam.height} px, ${cam.dist.length} coefficients; conversion residual RMS ${fmt(r.residual_rms_px, 3)} px, max ${fmt(r.residual_max_px, 3)} px.${r.notes.length ? ' ' + r.notes.join(' ') : ''}` });
               } catch (e2) {
-                setMsg({ kind: 'error', text: e2 instanceof ApiError ? e2.message : String(e2) });
+                setMsg({ kind: 'error', text: messageOf(e2) });
               }
             }
           }}

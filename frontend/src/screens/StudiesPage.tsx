@@ -1,7 +1,7 @@
 /** Studies (the paper's Section 3): a list, a form to create one from computed sessions, and a
  * study's precision and accuracy tables with their interactive scatter plots. */
 import { useEffect, useMemo, useState } from 'react';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { api, type SessionSummary } from '../api/service';
 import { Badge, Card, Msg, TextField } from '../components/ui';
 import { navigate } from '../route';
@@ -10,7 +10,7 @@ import { fmt } from '../results/format';
 import { DeviationScatter, GroupLegend, StudyOffsetScatter, type PickedPoint } from '../results/StudyCharts';
 import '../results/results.css';
 
-const errText = (e: unknown) => (e instanceof ApiError ? e.message : String(e));
+const errText = (e: unknown) => (messageOf(e));
 
 export function StudiesPage() {
   const [rows, setRows] = useState<StudySummary[] | null>(null);

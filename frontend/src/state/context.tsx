@@ -2,7 +2,7 @@
  * session (re-read after every change the service makes). */
 import { createContext, useCallback, useContext, useEffect, useReducer, useRef, useState, type Dispatch, type ReactNode } from 'react';
 import { api, type SessionDetail } from '../api/service';
-import { ApiError } from '../api/client';
+import { messageOf } from '../api/client';
 import { describeChanges, isStale, staleNotice } from './changes';
 import { clearDraft, loadDraft, saveDraft } from './draft';
 import { fromServer, mergeDraft, sessionReducer, type SessionAction } from './hydrate';
@@ -77,7 +77,7 @@ export function WizardProvider(props: { sessionId: string | null; step: StepInde
       setLoadError(null);
       return d;
     } catch (e) {
-      setLoadError(e instanceof ApiError ? e.message : String(e));
+      setLoadError(messageOf(e));
       return null;
     } finally {
       setLoading(false);

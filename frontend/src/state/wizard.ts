@@ -511,8 +511,11 @@ function apply(s: WizardState, a: Action): WizardState {
       return { ...s, result: a.result };
     case 'notice':
       return { ...s, notice: a.notice };
-    default:
-      return s;
+    default: {
+      // Every action is handled above: a new action type without a case fails the type check.
+      const unhandled: never = a;
+      return unhandled;
+    }
   }
 }
 
