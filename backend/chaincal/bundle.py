@@ -7,21 +7,21 @@ it for people. :func:`load_bundle` reads a folder or a zip and returns the valid
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import zipfile
 import zlib
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 from typing import Annotated, Literal
 
-import cv2
 import numpy as np
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
                       model_validator)
 
-from .errors import BundleError, ImageError, UnreadableImage
+from .errors import BundleError, ImageError
 from .geometry import CameraModel, is_rigid
+# image files (no pydantic there); decode_image and sha256 stay importable from here
+from .imagefiles import decode_image, folder_fetch, safe_member, sha256  # noqa: F401
 from .nesting import MAX_DEPTH, json_depth
 from .targets import PlateSpec
 
@@ -432,20 +432,6 @@ def parse_session(data: dict | str | bytes, file: str = "session.json") -> Bundl
 # --------------------------------------------------------------------------------------------
 # Images
 # --------------------------------------------------------------------------------------------
-def decode_image(data: bytes, name: str) -> np.ndarray:
-    """Decode image bytes (PNG/JPEG/TIFF/BMP, 8/16 bit, grey/colour) or raise ImageError."""
-    if not data:
-        raise ImageError("file is empty", file=name)
-    arr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if arr is None or arr.size == 0:
-        raise UnreadableImage("not a readable PNG, JPEG, TIFF or BMP image (corrupt or truncated?)", file=name)
-    return arr
-
-
-def sha256(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
-
-
 class ImageSource:
     """Image bytes by bundle path, decoded at most once.
 
@@ -460,6 +446,7 @@ class ImageSource:
         self._fetch = fetch
         self._decoder = decoder
         self._bytes: dict[str, bytes] = {}
+        self._sha: dict[str, str] = {}
         self._decoded: dict[str, np.ndarray] = {}
 
     def decode(self, name: str) -> np.ndarray:
@@ -484,19 +471,23 @@ class ImageSource:
         return self._decoded[name]
 
     def sha256(self, name: str) -> str:
-        return sha256(self.raw(name))
+        """SHA-256 (hex) of the bytes of ``name`` (computed once)."""
+        if name not in self._sha:
+            self._sha[name] = sha256(self.raw(name))
+        return self._sha[name]
+
+    def keep(self, name: str, data: bytes, digest: str | None = None) -> None:
+        """Hold the bytes of ``name`` read elsewhere (and their SHA-256), so they are not read again."""
+        self._bytes[name] = data
+        if digest is not None:
+            self._sha[name] = digest
 
     @classmethod
     def from_dict(cls, blobs: dict[str, bytes]) -> "ImageSource":
         return cls(lambda n: blobs[n])
 
 
-def _safe_member(name: str) -> str:
-    p = PurePosixPath(name.replace("\\", "/"))
-    if p.is_absolute() or ".." in p.parts or (p.parts and ":" in p.parts[0]):
-        raise BundleError(f"path {name!r} escapes the bundle folder; use relative paths inside it",
-                          field="image")
-    return str(p)
+_safe_member = safe_member
 
 
 class LoadedBundle:
@@ -541,16 +532,7 @@ def load_bundle(path: str | Path) -> LoadedBundle:
             raise BundleError("session.json is missing from the bundle folder", file=str(sj))
         raw = sj.read_bytes()
         bundle = parse_session(raw, file=str(sj))
-        root = path.resolve()
-
-        def fetch(name: str) -> bytes:
-            rel = _safe_member(name)
-            f = (root / rel).resolve()
-            if root not in f.parents:
-                raise BundleError(f"path {name!r} escapes the bundle folder", field="image")
-            return f.read_bytes()
-
-        src = ImageSource(fetch)
+        src = ImageSource(folder_fetch(path))
         _check_image_names(bundle)
         return LoadedBundle(bundle, src, raw, str(path))
     if zipfile.is_zipfile(path):

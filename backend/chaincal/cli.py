@@ -80,7 +80,9 @@ def _read_result(path: str) -> dict:
 
 
 #: Modules a run needs only after its images are detected (scipy: registration, conventions, the
-#: joint adjustment): ``chaincal run`` imports them in a thread while OpenCV decodes and detects.
+#: joint adjustment): ``chaincal run`` imports them while OpenCV decodes and detects (in its
+#: main thread when the detection started early, see :class:`chaincal.concurrent_detect.EarlyDetection`,
+#: else in a thread).
 AFTER_DETECTION = ("scipy.spatial.transform", "scipy.optimize", "chaincal.adjust", "chaincal.solution")
 
 
@@ -100,23 +102,44 @@ def _preload(modules) -> None:
 
 
 def cmd_run(args) -> int:
-    import numpy as np  # deferred: chaincal --help loads no numpy
-
-    from .bundle import load_bundle  # deferred: chaincal --help loads no OpenCV/pydantic (bundle)
-    from .pipeline import run_pipeline  # deferred: chaincal --help loads no pipeline
-
-    lb = load_bundle(args.bundle)
-    _preload(AFTER_DETECTION)
+    from .concurrent_detect import EarlyDetection  # deferred: OpenCV and numpy only when a run starts
 
     def progress(f, msg):
         if not args.quiet:
             print(f"[{f * 100:5.1f} %] {msg}", file=sys.stderr)
 
-    from .checks import failing  # deferred: chaincal --help loads no checks
-    from .pipeline import PipelineSettings  # deferred: chaincal --help loads no pipeline
+    # a bundle folder: its images are decoded and detected (from the raw session.json) while the
+    # bundle's pydantic models are built and the document validated
+    early = EarlyDetection.start(args.bundle)
+    try:
+        from .bundle import load_bundle  # deferred: pydantic builds its models while OpenCV detects
+
+        lb = load_bundle(args.bundle)
+    except BaseException:
+        if early is not None:
+            early.cancel()
+        raise
+    if early is None:
+        _preload(AFTER_DETECTION)  # while run_pipeline decodes and detects
+    import numpy as np  # deferred: chaincal --help imports no numpy
+
+    from .checks import failing  # deferred: chaincal --help imports no numpy
+    from .pipeline import DetectionCache, PipelineSettings, run_pipeline  # deferred: as above
+    dets = DetectionCache(lb.bundle, lb.images)
+    if early is not None:
+        progress(0.0, f"decoding and detecting {len(early.names)} images")
+        for name in AFTER_DETECTION:  # imported here while the early threads decode and detect
+            try:
+                importlib.import_module(name)
+            except ImportError:
+                pass  # left for the code that needs the module to raise
+        found, sizes = early.take(lb.bundle.plates, lb.images)
+        dets.cache.update(found)
+        dets.sizes.update(sizes)
+
     try:
         result = run_pipeline(lb.bundle, lb.images, progress=progress, session_bytes=lb.session_bytes,
-                              settings=PipelineSettings(adjust=not args.no_adjust))
+                              settings=PipelineSettings(adjust=not args.no_adjust), detections=dets)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
         # a numerical breakdown on odd input: one line, never a traceback
         raise CliError(f"the calibration could not be computed ({type(e).__name__}: {e}); "

@@ -135,8 +135,13 @@ def chi2_tests(d: np.ndarray, P: np.ndarray, A: np.ndarray):
 
 
 def chi2_quantile(q: float, dof: int) -> float:
-    from scipy.stats import chi2  # deferred: scipy.stats (~0.3 s) only for a chi-square quantile
-    return float(chi2.ppf(q, dof))
+    """The ``q`` quantile of the chi-square distribution with ``dof`` degrees of freedom.
+
+    ``2 gammaincinv(dof / 2, q)``, which is what ``scipy.stats.chi2.ppf`` evaluates (the same
+    float), without importing scipy.stats (most of a second of start-up for one number).
+    """
+    from scipy.special import gammaincinv  # deferred: scipy loads after the detections (chaincal run)
+    return float(2.0 * gammaincinv(dof / 2.0, q))
 
 
 def sigma_consistency_check(X: np.ndarray, C: np.ndarray, shots, cameras, p_tcs, reflector_rcs,

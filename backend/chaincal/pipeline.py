@@ -12,7 +12,6 @@ bundle names (``P0`` ...). ``H_a_b`` maps points from frame b into frame a.
 from __future__ import annotations
 
 import copy
-import io
 import platform
 from collections import deque
 from dataclasses import dataclass, field
@@ -29,6 +28,7 @@ from .conventions import pose_conventions
 from .errors import ConsistencyError, DetectionError, GeometryError
 from .geometry import (CameraModel, Registration, check_not_collinear, inv_H, mean_pose,
                        point_to_line_distance, register_points)
+from .imagefiles import header_size
 from .targets import PlateDetection, PlatePose, PoseLimits, detect_plates, estimate_pose
 # robot poses and the evaluation live in their own modules; their names stay importable from here
 from .robot import (HeadingAlignment, align_heading, fit_circle, robot_pose,  # noqa: F401
@@ -95,13 +95,16 @@ class Link:
 class DetectionCache:
     """Plate detections per image name: each image is decoded and searched once.
 
-    Subclass (or fill ``self.cache``) to feed synthetic detections to the pipeline.
+    Subclass (or fill ``self.cache``) to feed synthetic detections to the pipeline. ``sizes``
+    holds the (width, height) [px] of the images decoded for it (filled by :meth:`prefetch`, or
+    with the detections handed in), which the size check reads instead of the file headers.
     """
 
     def __init__(self, bundle: Bundle, images: ImageSource):
         self.bundle = bundle
         self.images = images
         self.cache: dict[str, dict[str, PlateDetection]] = {}
+        self.sizes: dict[str, tuple[int, int]] = {}
 
     def prefetch(self, names: Sequence[str], report: Progress) -> None:
         """Decode and detect every image up front, concurrently and with few decoded images alive
@@ -111,33 +114,29 @@ class DetectionCache:
         Raises
         ------
         ConsistencyError
-            An image's size (read from its header) differs from its camera's ``width`` x ``height``.
+            An image's size differs from its camera's ``width`` x ``height`` (every image decoded
+            for this cache is checked: by its decoded size, else by its header).
         """
-
         todo = [n for n in names if n not in self.cache]
-        self.cache.update(detect_images(self.images, dict(self.bundle.plates), todo, report))
-        check_image_sizes(self.bundle, self.images, todo)
+        self.cache.update(detect_images(self.images, dict(self.bundle.plates), todo, report,
+                                        sizes=self.sizes))
+        check_image_sizes(self.bundle, self.images, [n for n in names if n in self.sizes or n in todo],
+                          self.sizes)
 
     def get(self, name: str) -> dict[str, PlateDetection]:
         if name not in self.cache:
-            self.cache[name] = detect_plates(self.images.get(name), dict(self.bundle.plates))
+            self.cache[name] = detect_plates(self.images.decode(name), dict(self.bundle.plates))
         return self.cache[name]
 
 
-def _header_size(data: bytes) -> tuple[int, int] | None:
-    """(width, height) from an image file's header (no decoding), or None if unknown."""
-
-    from PIL import Image, UnidentifiedImageError  # deferred: Pillow only to read an image header
-
-    try:
-        with Image.open(io.BytesIO(data)) as im:
-            return int(im.size[0]), int(im.size[1])
-    except (UnidentifiedImageError, OSError, ValueError):
-        return None
-
-
-def check_image_sizes(bundle: Bundle, images: ImageSource, names: Sequence[str]) -> None:
+def check_image_sizes(bundle: Bundle, images: ImageSource, names: Sequence[str],
+                      sizes: dict[str, tuple[int, int]] | None = None) -> None:
     """Every image must have its camera's size (the intrinsics belong to one resolution).
+
+    Parameters
+    ----------
+    sizes : image name -> (width, height) [px] of images already decoded; the others are read
+        from their file headers (:func:`chaincal.imagefiles.header_size`, a few bytes).
 
     Raises
     ------
@@ -145,9 +144,12 @@ def check_image_sizes(bundle: Bundle, images: ImageSource, names: Sequence[str])
         Naming ``cameras.<camera>.width`` (or ``.height``) and the image.
     """
     cam_of = bundle.image_cameras()
+    sizes = sizes or {}
     for n in names:
         spec = bundle.cameras.get(cam_of.get(n, ""))
-        size = _header_size(images.raw(n)) if spec is not None else None
+        if spec is None:
+            continue
+        size = sizes.get(n) or header_size(images.raw(n))
         if size is not None and size != (spec.width, spec.height):
             cam = cam_of[n]
             which = "width" if size[0] != spec.width else "height"

@@ -5,13 +5,13 @@ x to the right, y down, z into the board; lengths in mm. Corner ``k`` of a board
 ``squares = (sx, sy)`` lies at ``((k % (sx-1) + 1) * square_mm, (k // (sx-1) + 1) * square_mm, 0)``.
 
 Several plates may appear in one image. Markers are detected once per ArUco dictionary and split
-between plates by their id ranges, so two plates in one image are identified by their ids.
+between plates by their id ranges, so two plates in one image are identified by their ids (the
+detection is in :mod:`chaincal.markers`, which needs no pydantic; its names are importable here).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Literal
 
 import cv2
@@ -20,6 +20,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from .errors import DetectionError
 from .geometry import CameraModel, H_from_rvec_tvec, rvec_tvec_from_H
+# the detection itself lives in the light module markers (no pydantic); its names stay importable here
+from .markers import BoardGeometry, PlateDetection, board_of, detect_plates, to_gray8  # noqa: F401
 
 ARUCO_DICTIONARIES = sorted(n for n in dir(cv2.aruco) if n.startswith("DICT_"))
 
@@ -84,15 +86,9 @@ class PlateSpec(BaseModel):
         return make_board(self).getChessboardCorners().astype(float).reshape(-1, 3)
 
 
-@lru_cache(maxsize=64)
 def make_board(spec: PlateSpec) -> cv2.aruco.CharucoBoard:
     """OpenCV board of a plate (lengths in mm, ids from ``first_marker_id``)."""
-    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, spec.dictionary))
-    ids = np.arange(spec.first_marker_id, spec.first_marker_id + spec.n_markers, dtype=np.int32)
-    board = cv2.aruco.CharucoBoard(tuple(spec.squares), float(spec.square_mm), float(spec.marker_mm),
-                                   dictionary, ids)
-    board.setLegacyPattern(bool(spec.legacy_pattern))
-    return board
+    return board_of(BoardGeometry.of(spec))
 
 
 def id_ranges_clash(plates: dict[str, PlateSpec]) -> list[tuple[str, str]]:
@@ -115,113 +111,6 @@ def render_plate(spec: PlateSpec, px_per_mm: float, margin_mm: float = 0.0) -> n
     h = int(round((spec.size_mm[1] + 2 * margin_mm) * px_per_mm))
     return make_board(spec).generateImage((w, h), marginSize=int(round(margin_mm * px_per_mm)),
                                           borderBits=1)
-
-
-# --------------------------------------------------------------------------------------------
-# Detection
-# --------------------------------------------------------------------------------------------
-@dataclass
-class PlateDetection:
-    """Detected ChArUco corners of one plate in one image.
-
-    Attributes
-    ----------
-    plate : plate name.
-    ids : (N,) chessboard-corner ids.
-    corners_px : (N, 2) sub-pixel corner positions [px, OpenCV convention].
-    object_mm : (N, 3) the same corners in the plate frame [mm].
-    marker_ids : ids of the ArUco markers of this plate that were found.
-    """
-
-    plate: str
-    ids: np.ndarray
-    corners_px: np.ndarray
-    object_mm: np.ndarray
-    marker_ids: list[int] = field(default_factory=list)
-
-    @property
-    def n(self) -> int:
-        return int(len(self.ids))
-
-    def to_dict(self) -> dict:
-        return {"plate": self.plate, "ids": self.ids.tolist(), "corners_px": self.corners_px.tolist(),
-                "marker_ids": list(self.marker_ids)}
-
-
-def to_gray8(image: np.ndarray) -> np.ndarray:
-    """8-bit single-channel version of an 8/16-bit grey or colour image."""
-    img = image
-    if img.ndim == 3:
-        if img.shape[2] == 4:
-            img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)
-        elif img.shape[2] == 3:
-            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        else:
-            img = img[:, :, 0]
-    if img.dtype == np.uint16:
-        img = (img / 257.0 + 0.5).astype(np.uint8)
-    elif img.dtype != np.uint8:
-        lo, hi = float(np.min(img)), float(np.max(img))
-        img = ((img - lo) / max(hi - lo, 1e-12) * 255 + 0.5).astype(np.uint8)
-    return np.ascontiguousarray(img)
-
-
-def _detector_params() -> cv2.aruco.DetectorParameters:
-    p = cv2.aruco.DetectorParameters()
-    p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE  # ChArUco corners are refined instead
-    return p
-
-
-def detect_plates(image: np.ndarray, plates: dict[str, PlateSpec]) -> dict[str, PlateDetection]:
-    """Detect every given plate in one image.
-
-    Markers are detected once per dictionary; each plate keeps the markers of its id range and
-    its chessboard corners are interpolated from those alone, so adjacent plates cannot be
-    confused.
-
-    Parameters
-    ----------
-    image : (H, W) or (H, W, C) image, 8 or 16 bit.
-    plates : plate name -> spec.
-
-    Returns
-    -------
-    dict plate name -> PlateDetection, for the plates with at least one corner.
-    """
-    gray = to_gray8(image)
-    by_dict: dict[str, list[str]] = {}
-    for name, spec in plates.items():
-        by_dict.setdefault(spec.dictionary, []).append(name)
-    out: dict[str, PlateDetection] = {}
-    for dict_name, names in by_dict.items():
-        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dict_name))
-        detector = cv2.aruco.ArucoDetector(dictionary, _detector_params())
-        m_corners, m_ids, _ = detector.detectMarkers(gray)
-        if m_ids is None or len(m_ids) == 0:
-            continue
-        m_ids = np.asarray(m_ids).reshape(-1)
-        for name in names:
-            spec = plates[name]
-            sel = np.where((m_ids >= spec.first_marker_id) & (m_ids <= spec.last_marker_id))[0]
-            if len(sel) == 0:
-                continue
-            corners_sel = tuple(np.asarray(m_corners[i], dtype=np.float32).reshape(1, 4, 2) for i in sel)
-            ids_sel = m_ids[sel].astype(np.int32).reshape(-1, 1)
-            board = make_board(spec)
-            cparams = cv2.aruco.CharucoParameters()
-            cparams.tryRefineMarkers = False
-            cdet = cv2.aruco.CharucoDetector(board, cparams)
-            ch_corners, ch_ids, _, _ = cdet.detectBoard(gray, markerCorners=corners_sel,
-                                                          markerIds=ids_sel)
-            if ch_ids is None or len(ch_ids) == 0:
-                continue
-            ids = np.asarray(ch_ids).reshape(-1).astype(int)
-            order = np.argsort(ids)
-            ids = ids[order]
-            px = np.asarray(ch_corners, dtype=float).reshape(-1, 2)[order]
-            obj = board.getChessboardCorners().astype(float).reshape(-1, 3)[ids]
-            out[name] = PlateDetection(name, ids, px, obj, sorted(int(i) for i in m_ids[sel]))
-    return out
 
 
 # --------------------------------------------------------------------------------------------
