@@ -1,23 +1,35 @@
-"""Benchmark (not a test): seconds per pipeline stage, and whole processes against plain OpenCV.
+"""Benchmark (not a test): ``chaincal run`` as a whole process against plain OpenCV.
 
-1. Per image, in this process: decode / detect / pose, next to plain OpenCV
-   ``CharucoDetector(board).detectBoard`` run once per plate on the same decoded images.
-2. Whole processes, measured alternately (``--rounds`` rounds of: the plain-OpenCV baseline
-   process ``bench/plain_opencv.py``, the ``chaincal run`` process with the joint adjustment, and
-   the service path): wall time of each, their medians and the ratio ``chaincal run`` / plain.
-   The service path is upload -> result on a ``chaincal serve`` started once beforehand (not
-   timed): ``POST /api/bundles`` (zip, images checked and decoded), ``POST /api/sessions/{id}/run``,
-   the job, ``GET /api/sessions/{id}/result``. Its first round detects; later rounds import the
-   same images (deduplicated) and the job reuses their stored detections.
+Whole processes, timed from outside and alternating (``--rounds`` rounds, each of):
 
-The load average is printed before and after (the machine may be shared).
+1. **plain OpenCV** (the baseline): ``bench/plain_opencv.py``, what a hand-written script does:
+   decode every image, ``CharucoDetector.detectBoard`` for each plate the image is meant to show
+   (2 per chain image, 1 per capture), ``solvePnP``;
+2. **plain OpenCV, all plates** (the earlier baseline, for reference): ``detectBoard`` for every
+   plate of the bundle on every image (``bench/plain_opencv.py --all-plates``);
+3. **chaincal run**: the whole calibration with the joint adjustment, the result written;
+4. **service** (unless ``--no-service``): upload -> result on a ``chaincal serve`` started once
+   beforehand (not timed): ``POST /api/bundles`` (zip, images checked and decoded),
+   ``POST /api/sessions/{id}/run``, the job, ``GET /api/sessions/{id}/result``. Its first round
+   detects; later rounds import the same images (deduplicated) and the job reuses their stored
+   detections. Each round also times the upload of a fresh copy of the capture (one pixel
+   changed) and its 1600 px preview (``POST /api/images`` + ``GET /api/images/{id}/preview``).
+
+Printed: wall and CPU seconds (user + system) of every process and round, the medians, the
+ratios of ``chaincal run`` to both baselines, and the load average before and after (the ratio
+is only meaningful on an otherwise idle machine; both are measured under the same load).
+``--stages`` adds the per-image decode / detect / pose seconds in this process.
 
     .venv/bin/python bench/pipeline.py [--scale 1.0] [--scene A] [--shots 30] [--rounds 3]
-                                       [--no-service]
+                                       [--bundle DIR] [--no-service] [--stages]
+
+``--bundle DIR`` times an existing bundle folder instead of simulating one (the simulation of a
+full-resolution bundle takes 10-20 s).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import statistics
@@ -27,13 +39,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import cv2
-import numpy as np
-
-from chaincal.bundle import load_bundle
-from chaincal.simulate import simulate_scene
-from chaincal.targets import detect_plates, estimate_pose, make_board, to_gray8
-
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -41,12 +46,40 @@ def load() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
+def cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def describe(folder: Path) -> str:
+    """The images of a bundle, their size and the plates each is meant to show."""
+    import cv2  # deferred: this process imports OpenCV only for what it prints
+
+    doc = json.loads((folder / "session.json").read_text())
+    items = [(c["image"], c["plates"]) for c in doc["chain"]] + [(c["image"], [c["plate"]]) for c in doc["captures"]]
+    parts = []
+    for name, plates in items:
+        h, w = cv2.imread(str(folder / name), cv2.IMREAD_UNCHANGED).shape[:2]
+        parts.append(f"{name} {w * h / 1e6:.1f} Mpx ({', '.join(plates)})")
+    return f"{len(items)} images, {len(doc['plates'])} plates: " + "; ".join(parts)
+
+
 def stages(out: Path) -> None:
     """Per-image decode / detect / pose seconds in this process, next to plain detectBoard."""
+    import cv2  # deferred: only with --stages
+    import numpy as np  # deferred: only with --stages
+
+    from chaincal.bundle import load_bundle  # deferred: only with --stages
+    from chaincal.targets import detect_plates, estimate_pose, make_board, to_gray8  # deferred: as above
+
     b = load_bundle(out).bundle
     plates = dict(b.plates)
     items = [(c.image, c.camera, list(c.plates)) for c in b.chain] + \
             [(c.image, c.camera, [c.plate]) for c in b.captures]
+    print(f"\nper image, in this process (one thread): decode, chaincal's detection (one marker pass for "
+          f"every plate), pose, and plain detectBoard for the plates the image shows")
     print(f"{'image':<16} {'Mpx':>5} {'decode s':>9} {'detect s':>9} {'pose s':>8} {'plain detectBoard s':>20}")
     tot = {"decode": 0.0, "detect": 0.0, "pose": 0.0, "plain": 0.0}
     for name, cam_name, wanted in items:
@@ -64,14 +97,13 @@ def stages(out: Path) -> None:
         tp = time.perf_counter() - t
         gray = to_gray8(img)
         t = time.perf_counter()
-        for p in plates:  # plain OpenCV: one detector per plate, each detecting markers itself
+        for p in wanted:  # plain OpenCV: one detector per plate, each detecting markers itself
             cv2.aruco.CharucoDetector(make_board(plates[p])).detectBoard(gray)
         tplain = time.perf_counter() - t
         for k, v in (("decode", td), ("detect", tdet), ("pose", tp), ("plain", tplain)):
             tot[k] += v
         print(f"{name:<16} {img.shape[0] * img.shape[1] / 1e6:5.1f} {td:9.3f} {tdet:9.3f} {tp:8.3f} {tplain:20.3f}")
     print(f"{'total':<16} {'':>5} {tot['decode']:9.3f} {tot['detect']:9.3f} {tot['pose']:8.3f} {tot['plain']:20.3f}")
-    print(f"decode + plain detectBoard once per plate: {tot['decode'] + tot['plain']:.3f} s")
 
 
 def _children_cpu() -> float:
@@ -94,15 +126,17 @@ class ServicePath:
 
     def __init__(self, tmp: Path, folder: Path):
         sys.path.insert(0, str(ROOT / "tests"))
-        from support.service import Server, zip_folder
+        from support.service import Server, zip_folder  # deferred: only with the service path
 
+        self.folder = folder
         self.zip = zip_folder(folder)
         self.srv = Server(tmp / "data", args=["--workers", "1"]).start()
         self.client = self.srv.client(timeout=600)
+        self.rounds = 0
 
     def __call__(self) -> tuple[float, float]:
         """Wall seconds of upload -> result and the server's CPU seconds meanwhile."""
-        import psutil
+        import psutil  # deferred: only with the service path
 
         proc = psutil.Process(self.srv.proc.pid)
         cpu0 = sum(proc.cpu_times()[:2])
@@ -122,39 +156,69 @@ class ServicePath:
         assert doc.get("adjusted"), "the service result has no joint adjustment"
         return time.perf_counter() - t, sum(proc.cpu_times()[:2]) - cpu0
 
+    def upload_preview(self) -> tuple[float, str]:
+        """Seconds of uploading a fresh copy of the bundle's capture and getting its 1600 px preview."""
+        import cv2  # deferred: only with the service path
+
+        name = json.loads((self.folder / "session.json").read_text())["captures"][0]["image"]
+        img = cv2.imread(str(self.folder / name), cv2.IMREAD_UNCHANGED)
+        self.rounds += 1
+        img.reshape(-1)[0] ^= (self.rounds & 0xFF) or 1  # new bytes: no deduplication, no cached pixels
+        data = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])[1].tobytes()
+        t = time.perf_counter()
+        r = self.client.post("/api/images", files={"file": ("capture.png", data, "image/png")})
+        assert r.status_code == 201, r.text
+        p = self.client.get(f"/api/images/{r.json()['id']}/preview", params={"max": 1600})
+        assert p.status_code == 200 and p.content[:2] == b"\xff\xd8", p.text[:200]
+        return time.perf_counter() - t, f"{img.shape[1] * img.shape[0] / 1e6:.1f} Mpx, {len(data) / 1e6:.1f} MB"
+
     def close(self):
         self.client.close()
         self.srv.stop()
 
 
-def processes(out: Path, tmp: Path, rounds: int, service: bool, shots: int) -> None:
+def processes(out: Path, tmp: Path, rounds: int, service: bool) -> None:
     chaincal = Path(sys.executable).parent / "chaincal"
     cli = [str(chaincal)] if chaincal.exists() else [sys.executable, "-m", "chaincal.cli"]
-    runs = {"plain": [], "cli": [], "service": []}  # (wall s, cpu s) per round
+    plain = [sys.executable, str(ROOT / "bench" / "plain_opencv.py"), str(out)]
+    cmds = {"plain": plain, "all": plain + ["--all-plates"],
+            "cli": cli + ["run", str(out), "--out", str(tmp / "r.json"), "--quiet"]}
+    shots = len((json.loads((out / "session.json").read_text()).get("evaluation") or {}).get("shots") or [])
+    runs: dict[str, list[tuple[float, float]]] = {"plain": [], "all": [], "cli": [], "service": []}
+    previews: list[float] = []
     svc = ServicePath(tmp, out) if service else None
+    heads = {"plain": "plain OpenCV", "all": "plain, all plates", "cli": "chaincal run", "service": "service"}
+    keys = ["plain", "all", "cli"] + (["service"] if svc else [])
     try:
-        print(f"\nwhole processes, alternating, {rounds} rounds (load average before: {load()})")
+        print(f"\nwhole processes, alternating, {rounds} rounds (load average before: {load()}; {cores()} cores)")
         print("wall s (cpu s: user + system of the process; for the service, of the server)")
-        print(f"{'round':>5} {'plain OpenCV':>17} {'chaincal run':>17} {'service':>17}")
+        print(f"{'round':>5} " + " ".join(f"{heads[k]:>18}" for k in keys)
+              + (f" {'upload+preview s':>17}" if svc else ""))
         for k in range(rounds):
-            runs["plain"].append(timed([sys.executable, str(ROOT / "bench" / "plain_opencv.py"), str(out)]))
-            runs["cli"].append(timed(cli + ["run", str(out), "--out", str(tmp / "r.json"), "--quiet"]))
+            for key in ("plain", "all", "cli"):
+                runs[key].append(timed(cmds[key]))
             if svc:
                 runs["service"].append(svc())
-            cells = [f"{w:7.3f} ({c:6.3f})" for w, c in (runs["plain"][-1], runs["cli"][-1])]
-            cells.append(f"{runs['service'][-1][0]:7.3f} ({runs['service'][-1][1]:6.3f})" if svc else "-")
-            print(f"{k + 1:>5} " + " ".join(f"{x:>17}" for x in cells))
+                previews.append(svc.upload_preview()[0])
+            cells = [f"{w:8.3f} ({c:6.3f})" for w, c in (runs[key][-1] for key in keys)]
+            print(f"{k + 1:>5} " + " ".join(f"{x:>18}" for x in cells)
+                  + (f" {previews[-1]:17.3f}" if svc else ""))
     finally:
         if svc:
             svc.close()
     med = {k: statistics.median(w for w, _ in v) for k, v in runs.items() if v}
     cpu = {k: statistics.median(c for _, c in v) for k, v in runs.items() if v}
-    print(f"median: plain OpenCV process {med['plain']:.3f} s (decode + detectBoard per plate + solvePnP); "
-          f"chaincal run process {med['cli']:.3f} s (whole calibration with the joint adjustment, "
-          f"{shots} shots); ratio {med['cli'] / med['plain']:.2f} (cpu {cpu['cli'] / cpu['plain']:.2f})")
+    print(f"median wall (cpu): plain OpenCV {med['plain']:.3f} s ({cpu['plain']:.3f}), decode + detectBoard "
+          f"for the plates each image shows + solvePnP; plain, all plates {med['all']:.3f} s ({cpu['all']:.3f}); "
+          f"chaincal run {med['cli']:.3f} s ({cpu['cli']:.3f}), the whole calibration with the joint "
+          f"adjustment, {shots} shots")
+    print(f"RATIO chaincal run / plain OpenCV: {med['cli'] / med['plain']:.2f} (cpu {cpu['cli'] / cpu['plain']:.2f})"
+          f"   [reference: / plain, all plates: {med['cli'] / med['all']:.2f} (cpu {cpu['cli'] / cpu['all']:.2f})]")
     if svc:
         print(f"service path (upload -> result): first {runs['service'][0][0]:.3f} s, median "
-              f"{med['service']:.3f} s; ratio to plain {med['service'] / med['plain']:.2f}")
+              f"{med['service']:.3f} s; ratio to plain OpenCV {med['service'] / med['plain']:.2f}")
+        print(f"upload + 1600 px preview of a fresh copy of the capture: median {statistics.median(previews):.3f} s "
+              f"(max {max(previews):.3f} s)")
     print(f"load average after: {load()}")
 
 
@@ -165,16 +229,26 @@ def main():
     ap.add_argument("--shots", type=int, default=30)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--rounds", type=int, default=3, help="rounds of the alternating process timing")
+    ap.add_argument("--bundle", help="time this bundle folder (no simulation)")
     ap.add_argument("--no-service", action="store_true", help="leave out the service path")
+    ap.add_argument("--stages", action="store_true", help="also the per-image stages in this process")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "bundle"
-        t0 = time.perf_counter()
-        simulate_scene(args.scene, args.seed, out, scale=args.scale, shots=args.shots)
-        print(f"simulate Scene {args.scene} at scale {args.scale}: {time.perf_counter() - t0:.2f} s "
-              f"(load average {load()})")
-        stages(out)
-        processes(out, Path(tmp), args.rounds, not args.no_service, args.shots)
+        if args.bundle:
+            out = Path(args.bundle)
+            print(f"bundle {out} (given)")
+        else:
+            from chaincal.simulate import simulate_scene  # deferred: not with --bundle
+
+            out = Path(tmp) / "bundle"
+            t0 = time.perf_counter()
+            simulate_scene(args.scene, args.seed, out, scale=args.scale, shots=args.shots)
+            print(f"bundle: Scene {args.scene}, seed {args.seed}, scale {args.scale}, {args.shots} shots, "
+                  f"simulated in {time.perf_counter() - t0:.2f} s (load average {load()})")
+        print(describe(out))
+        if args.stages:
+            stages(out)
+        processes(out, Path(tmp), args.rounds, not args.no_service)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import pytest
+from chaincal.markers import BoardGeometry  # the memo's key: chaincal run also searches raw geometries
 from support.service import server_fixture, simulated, wait_job
 
 pytestmark = pytest.mark.timeout(600)
@@ -120,7 +121,7 @@ def memo_detections():
     memo = {}
 
     def cached(image, plates):
-        key = (hash(image.tobytes()), tuple(sorted((k, v.model_dump_json()) for k, v in plates.items())))
+        key = (hash(image.tobytes()), tuple(sorted((k, BoardGeometry.of(v)) for k, v in plates.items())))
         if key not in memo:
             memo[key] = orig(image, plates)
         return copy.deepcopy(memo[key])

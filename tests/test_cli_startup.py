@@ -53,6 +53,9 @@ def test_run_imports_no_planner_or_service(scene_a_small, tmp_path):
     assert "adjusted" in json.loads(out.read_text())  # with the joint adjustment
     assert "chaincal.pipeline" in mods and "cv2" in mods  # the probe saw a real run
     assert _loaded(mods, WEB) == []
+    # neither PIL (the size check reads decoded sizes or header bytes) nor scipy.stats (the
+    # chi-square quantile comes from scipy.special): together most of a second of CPU
+    assert _loaded(mods, ("PIL", "scipy.stats")) == []
 
 
 def test_service_command_imports_service_and_parses_its_options():
@@ -104,3 +107,13 @@ def test_detection_path_imports_no_scipy():
     from chaincal.cli import AFTER_DETECTION
     import importlib.util
     assert all(importlib.util.find_spec(m) for m in AFTER_DETECTION)
+
+
+def test_early_detection_imports_no_pydantic():
+    """What ``chaincal run`` starts decoding and detecting with (before the bundle's pydantic
+    models are built) imports OpenCV and numpy only."""
+    code = ("import sys, chaincal.cli, chaincal.concurrent_detect, chaincal.markers, chaincal.imagefiles; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('pydantic', 'scipy', 'PIL')))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "[]"

@@ -179,3 +179,32 @@ def test_pose_refuses_ippe_flip_ambiguity():
     with pytest.raises(DetectionError, match="ambiguous"):
         estimate_pose(PlateDetection("P1", np.arange(4), px, obj), cam, "far.png",
                       limits=__import__("chaincal.targets", fromlist=["PoseLimits"]).PoseLimits(min_corners=4))
+
+
+def test_header_size_reads_png_jpeg_bmp_without_pil_and_others_with_it():
+    """The size check's header reader: PNG, JPEG (baseline and progressive), BMP from a few bytes
+    (as PIL reads them), TIFF through PIL; None for what is not an image."""
+    import io
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    from chaincal.imagefiles import header_size
+
+    img = (np.arange(37 * 53) % 251).astype(np.uint8).reshape(37, 53)
+    blobs = [cv2.imencode(".png", img)[1].tobytes(), cv2.imencode(".png", np.dstack([img] * 3))[1].tobytes(),
+             cv2.imencode(".png", img.astype(np.uint16) * 200)[1].tobytes(),
+             cv2.imencode(".jpg", img)[1].tobytes(),
+             cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_PROGRESSIVE, 1])[1].tobytes(),
+             cv2.imencode(".bmp", img)[1].tobytes(), cv2.imencode(".tif", img)[1].tobytes()]
+    for data in blobs:
+        with Image.open(io.BytesIO(data)) as im:
+            assert header_size(data) == im.size == (53, 37)
+    assert header_size(b"not an image") is None and header_size(b"") is None
+    code = ("import sys, cv2, numpy as np; from chaincal.imagefiles import header_size; "
+            "img = np.zeros((7, 9), np.uint8); "
+            "assert [header_size(cv2.imencode(e, img)[1].tobytes()) for e in ('.png', '.jpg', '.bmp')] == [(9, 7)] * 3; "
+            "print('PIL' in sys.modules)")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and p.stdout.strip() == "False", p.stderr

@@ -94,7 +94,9 @@ def detect_images(images: "ImageSource", plates: Mapping[str, object], names: Se
             out[n] = one(n)
         return out
     with ThreadPoolExecutor(max_workers=min(workers, len(names)), thread_name_prefix="detect") as ex:
-        futures = [(n, ex.submit(one, n)) for n in names]
+        # largest first: the threads then finish closer together; results and errors in bundle order
+        by_size = {n: ex.submit(one, n) for n in sorted(names, key=lambda n: -_raw_size(images, n))}
+        futures = [(n, by_size[n]) for n in names]
         try:
             for k, (n, f) in enumerate(futures):
                 if report:
@@ -105,6 +107,21 @@ def detect_images(images: "ImageSource", plates: Mapping[str, object], names: Se
                 f.cancel()
             raise
     return out
+
+
+def _raw_size(images: "ImageSource", name: str) -> int:
+    """Bytes of an image (0 when it cannot be read: its thread raises the error)."""
+    try:
+        return len(images.raw(name))
+    except Exception:
+        return 0
+
+
+def _file_size(folder: str | Path, name: str) -> int:
+    try:
+        return os.stat(Path(folder) / name).st_size
+    except (OSError, ValueError):
+        return 0
 
 
 def raw_image_names(doc: dict) -> list[str]:
@@ -143,9 +160,8 @@ class EarlyDetection:
         self._slots = threading.BoundedSemaphore(max(1, int(max_decoded)))
         self._stop = threading.Event()
         self._todo: queue.SimpleQueue = queue.SimpleQueue()
-        self._futures: dict[str, Future] = {}
-        for n in self.names:
-            self._futures[n] = Future()
+        self._futures: dict[str, Future] = {n: Future() for n in self.names}
+        for n in sorted(self.names, key=lambda n: -_file_size(folder, n)):  # largest first
             self._todo.put(n)
         workers = default_workers() if workers is None else max(1, int(workers))
         for k in range(min(workers, len(self.names))):
