@@ -15,9 +15,10 @@ Whole processes, timed from outside and alternating (``--rounds`` rounds, each o
    detections. Each round also times the upload of a fresh copy of the capture (one pixel
    changed) and its 1600 px preview (``POST /api/images`` + ``GET /api/images/{id}/preview``).
 
-Printed: wall and CPU seconds (user + system) of every process and round, the medians, the
-ratios of ``chaincal run`` to both baselines, and the load average before and after (the ratio
-is only meaningful on an otherwise idle machine; both are measured under the same load).
+Printed: ``chaincal --help`` beside a bare ``python -c pass`` (median of 5); then wall and CPU
+seconds (user + system) of every process and round, the medians, the ratios of ``chaincal run``
+to both baselines, and the load average before and after (the wall ratio is the target on an
+otherwise idle machine; under load, when no core is idle, it approaches the CPU ratio).
 ``--stages`` adds the per-image decode / detect / pose seconds in this process.
 
     .venv/bin/python bench/pipeline.py [--scale 1.0] [--scene A] [--shots 30] [--rounds 3]
@@ -177,6 +178,19 @@ class ServicePath:
         self.srv.stop()
 
 
+def startup(n: int = 5) -> None:
+    """``chaincal --help`` (imports no numpy, OpenCV, scipy or pydantic) next to a bare Python."""
+    chaincal = Path(sys.executable).parent / "chaincal"
+    cli = [str(chaincal)] if chaincal.exists() else [sys.executable, "-m", "chaincal.cli"]
+    runs = {"help": [], "bare": []}
+    for _ in range(n):
+        runs["help"].append(timed(cli + ["--help"]))
+        runs["bare"].append(timed([sys.executable, "-c", "pass"]))
+    med = {k: (statistics.median(w for w, _ in v), statistics.median(c for _, c in v)) for k, v in runs.items()}
+    print(f"start-up, median of {n}: chaincal --help {med['help'][0]:.3f} s (cpu {med['help'][1]:.3f}); "
+          f"python -c pass {med['bare'][0]:.3f} s (cpu {med['bare'][1]:.3f}) (load average {load()})")
+
+
 def processes(out: Path, tmp: Path, rounds: int, service: bool) -> None:
     chaincal = Path(sys.executable).parent / "chaincal"
     cli = [str(chaincal)] if chaincal.exists() else [sys.executable, "-m", "chaincal.cli"]
@@ -246,6 +260,7 @@ def main():
             print(f"bundle: Scene {args.scene}, seed {args.seed}, scale {args.scale}, {args.shots} shots, "
                   f"simulated in {time.perf_counter() - t0:.2f} s (load average {load()})")
         print(describe(out))
+        startup()
         if args.stages:
             stages(out)
         processes(out, Path(tmp), args.rounds, not args.no_service)

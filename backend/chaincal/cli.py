@@ -115,27 +115,27 @@ def cmd_run(args) -> int:
         from .bundle import load_bundle  # deferred: pydantic builds its models while OpenCV detects
 
         lb = load_bundle(args.bundle)
-    except BaseException:
+        if early is None:
+            _preload(AFTER_DETECTION)  # while run_pipeline decodes and detects
+        from .pipeline import DetectionCache, PipelineSettings, run_pipeline  # deferred: as load_bundle
+        dets = DetectionCache(lb.bundle, lb.images)
+        if early is not None:
+            progress(0.0, f"decoding and detecting {len(early.names)} images")
+            for name in AFTER_DETECTION:  # imported here while the early threads decode and detect
+                try:
+                    importlib.import_module(name)
+                except ImportError:
+                    pass  # left for the code that needs the module to raise
+            found, sizes = early.take(lb.bundle.plates, lb.images)
+            dets.cache.update(found)
+            dets.sizes.update(sizes)
+    except BaseException:  # an invalid bundle: the threads stop after the step they are in
         if early is not None:
             early.cancel()
         raise
-    if early is None:
-        _preload(AFTER_DETECTION)  # while run_pipeline decodes and detects
     import numpy as np  # deferred: chaincal --help imports no numpy
 
     from .checks import failing  # deferred: chaincal --help imports no numpy
-    from .pipeline import DetectionCache, PipelineSettings, run_pipeline  # deferred: as above
-    dets = DetectionCache(lb.bundle, lb.images)
-    if early is not None:
-        progress(0.0, f"decoding and detecting {len(early.names)} images")
-        for name in AFTER_DETECTION:  # imported here while the early threads decode and detect
-            try:
-                importlib.import_module(name)
-            except ImportError:
-                pass  # left for the code that needs the module to raise
-        found, sizes = early.take(lb.bundle.plates, lb.images)
-        dets.cache.update(found)
-        dets.sizes.update(sizes)
 
     try:
         result = run_pipeline(lb.bundle, lb.images, progress=progress, session_bytes=lb.session_bytes,

@@ -146,7 +146,8 @@ class EarlyDetection:
     Each image is read, decoded once, searched for every plate (as :func:`detect_images` does,
     with at most ``max_decoded`` decoded images alive) and its SHA-256 taken. An image that fails
     (missing, unreadable) is simply left out: the run reads it again and names the error.
-    The threads are daemons, so an invalid bundle is reported at once.
+    :meth:`cancel` (an invalid bundle) stops the threads after the step they are in (a decode or
+    a detection); they are not daemons, so the process never ends while OpenCV runs in them.
 
     Use :meth:`start` (None when the bundle is not a folder or its raw document lacks what is
     needed), then :meth:`take` with the validated plates.
@@ -165,7 +166,7 @@ class EarlyDetection:
             self._todo.put(n)
         workers = default_workers() if workers is None else max(1, int(workers))
         for k in range(min(workers, len(self.names))):
-            threading.Thread(target=self._work, name=f"early-detect-{k}", daemon=True).start()
+            threading.Thread(target=self._work, name=f"early-detect-{k}").start()
 
     @classmethod
     def start(cls, bundle: str | Path, workers: int | None = None) -> "EarlyDetection | None":
@@ -197,6 +198,8 @@ class EarlyDetection:
                 data = self._fetch(name)
                 with self._slots:  # the decoded image lives only inside this block
                     img = decode_image(data, name)
+                    if self._stop.is_set():
+                        raise RuntimeError("cancelled")
                     found = detect_plates(img, self.plates)
                     size = (int(img.shape[1]), int(img.shape[0]))
                     del img
@@ -205,7 +208,7 @@ class EarlyDetection:
                 fut.set_exception(e)
 
     def cancel(self) -> None:
-        """Start no further image (those being decoded finish in their daemon threads)."""
+        """Start no further step: the threads end after the decode or detection they are in."""
         self._stop.set()
         for f in self._futures.values():
             f.cancel()
