@@ -8,6 +8,6 @@ PY=${PY:-.venv/bin/python}
 status=0
 echo "== bench/load.py --seconds 20"
 "$PY" bench/load.py --seconds "${LOAD_SECONDS:-20}" || status=$?
-echo "== bench/pipeline.py --scale 0.5 --shots 30"
-"$PY" bench/pipeline.py --scale 0.5 --shots 30 || { s=$?; [ "$status" -eq 0 ] && status=$s; }
+echo "== bench/pipeline.py --scale 0.5 --shots 30 --all-plates-rounds 1"
+"$PY" bench/pipeline.py --scale 0.5 --shots 30 --all-plates-rounds 1 || { s=$?; [ "$status" -eq 0 ] && status=$s; }
 exit "$status"

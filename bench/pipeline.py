@@ -22,7 +22,8 @@ otherwise idle machine; under load, when no core is idle, it approaches the CPU 
 ``--stages`` adds the per-image decode / detect / pose seconds in this process.
 
     .venv/bin/python bench/pipeline.py [--scale 1.0] [--scene A] [--shots 30] [--rounds 3]
-                                       [--bundle DIR] [--no-service] [--stages]
+                                       [--all-plates-rounds N] [--bundle DIR] [--no-service]
+                                       [--stages]
 
 ``--bundle DIR`` times an existing bundle folder instead of simulating one (the simulation of a
 full-resolution bundle takes 10-20 s).
@@ -191,7 +192,7 @@ def startup(n: int = 5) -> None:
           f"python -c pass {med['bare'][0]:.3f} s (cpu {med['bare'][1]:.3f}) (load average {load()})")
 
 
-def processes(out: Path, tmp: Path, rounds: int, service: bool) -> None:
+def processes(out: Path, tmp: Path, rounds: int, service: bool, all_rounds: int | None = None) -> None:
     chaincal = Path(sys.executable).parent / "chaincal"
     cli = [str(chaincal)] if chaincal.exists() else [sys.executable, "-m", "chaincal.cli"]
     plain = [sys.executable, str(ROOT / "bench" / "plain_opencv.py"), str(out)]
@@ -203,6 +204,7 @@ def processes(out: Path, tmp: Path, rounds: int, service: bool) -> None:
     svc = ServicePath(tmp, out) if service else None
     heads = {"plain": "plain OpenCV", "all": "plain, all plates", "cli": "chaincal run", "service": "service"}
     keys = ["plain", "all", "cli"] + (["service"] if svc else [])
+    all_rounds = rounds if all_rounds is None else max(1, min(all_rounds, rounds))
     try:
         print(f"\nwhole processes, alternating, {rounds} rounds (load average before: {load()}; {cores()} cores)")
         print("wall s (cpu s: user + system of the process; for the service, of the server)")
@@ -210,11 +212,13 @@ def processes(out: Path, tmp: Path, rounds: int, service: bool) -> None:
               + (f" {'upload+preview s':>17}" if svc else ""))
         for k in range(rounds):
             for key in ("plain", "all", "cli"):
-                runs[key].append(timed(cmds[key]))
+                if key != "all" or k < all_rounds:
+                    runs[key].append(timed(cmds[key]))
             if svc:
                 runs["service"].append(svc())
                 previews.append(svc.upload_preview()[0])
-            cells = [f"{w:8.3f} ({c:6.3f})" for w, c in (runs[key][-1] for key in keys)]
+            cells = [f"{runs[key][k][0]:8.3f} ({runs[key][k][1]:6.3f})" if k < len(runs[key]) else "-"
+                     for key in keys]
             print(f"{k + 1:>5} " + " ".join(f"{x:>18}" for x in cells)
                   + (f" {previews[-1]:17.3f}" if svc else ""))
     finally:
@@ -223,7 +227,8 @@ def processes(out: Path, tmp: Path, rounds: int, service: bool) -> None:
     med = {k: statistics.median(w for w, _ in v) for k, v in runs.items() if v}
     cpu = {k: statistics.median(c for _, c in v) for k, v in runs.items() if v}
     print(f"median wall (cpu): plain OpenCV {med['plain']:.3f} s ({cpu['plain']:.3f}), decode + detectBoard "
-          f"for the plates each image shows + solvePnP; plain, all plates {med['all']:.3f} s ({cpu['all']:.3f}); "
+          f"for the plates each image shows + solvePnP; plain, all plates {med['all']:.3f} s ({cpu['all']:.3f}"
+          f"{'' if all_rounds == rounds else f', {all_rounds} round(s)'}); "
           f"chaincal run {med['cli']:.3f} s ({cpu['cli']:.3f}), the whole calibration with the joint "
           f"adjustment, {shots} shots")
     print(f"RATIO chaincal run / plain OpenCV: {med['cli'] / med['plain']:.2f} (cpu {cpu['cli'] / cpu['plain']:.2f})"
@@ -244,6 +249,8 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--rounds", type=int, default=3, help="rounds of the alternating process timing")
     ap.add_argument("--bundle", help="time this bundle folder (no simulation)")
+    ap.add_argument("--all-plates-rounds", type=int, default=None, metavar="N",
+                    help="time the all-plates reference in the first N rounds only (default: every round)")
     ap.add_argument("--no-service", action="store_true", help="leave out the service path")
     ap.add_argument("--stages", action="store_true", help="also the per-image stages in this process")
     args = ap.parse_args()
@@ -263,7 +270,7 @@ def main():
         startup()
         if args.stages:
             stages(out)
-        processes(out, Path(tmp), args.rounds, not args.no_service)
+        processes(out, Path(tmp), args.rounds, not args.no_service, args.all_plates_rounds)
 
 
 if __name__ == "__main__":
