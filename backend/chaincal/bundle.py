@@ -487,9 +487,6 @@ class ImageSource:
         return cls(lambda n: blobs[n])
 
 
-_safe_member = safe_member
-
-
 class LoadedBundle:
     """A validated session document and its images.
 
@@ -589,7 +586,7 @@ def load_bundle_zip(data: bytes, name: str = "bundle.zip", max_bytes: int = 2 * 
         raise BundleError("not a valid zip file", file=name) from None
     total = 0
     for info in infos:
-        _safe_member(info.filename)
+        safe_member(info.filename)
         total += info.file_size
         if total > max_bytes:
             raise BundleError(f"zip inflates past the limit of {max_bytes / 1e6:.0f} MB", file=name)
@@ -610,17 +607,17 @@ def load_bundle_zip(data: bytes, name: str = "bundle.zip", max_bytes: int = 2 * 
     _check_image_names(bundle)
 
     def fetch(n: str) -> bytes:
-        rel = _safe_member(n)
+        rel = safe_member(n)
         return _read_member(zf, zf.getinfo(prefix + rel), max_bytes, budget, name)
 
     def extract(n: str, write) -> None:
-        _inflate(zf, zf.getinfo(prefix + _safe_member(n)), max_bytes, budget, name, write)
+        _inflate(zf, zf.getinfo(prefix + safe_member(n)), max_bytes, budget, name, write)
 
     return LoadedBundle(bundle, ImageSource(fetch), raw, name, extract)
 
 
 def _check_image_names(bundle: Bundle) -> None:
     for n in bundle.image_names():
-        _safe_member(n)
+        safe_member(n)
         if not n.lower().endswith(IMAGE_SUFFIXES):
             raise ImageError(f"unsupported image type; use one of {', '.join(IMAGE_SUFFIXES)}", file=n)
