@@ -70,6 +70,7 @@ def test_job_reuses_upload_pixels_then_stored_detections(dbm, monkeypatch):
 
     monkeypatch.setattr(cd, "detect_plates", detect)
     monkeypatch.setattr(core_bundle, "decode_image", core_decode)
+    monkeypatch.setattr(sdetect, "decode_image", core_decode)  # the service's own binding of it
     monkeypatch.setattr(sdetect, "cached_pixels", cached)
 
     n_images = len(load_bundle(folder).bundle.image_names())
