@@ -108,6 +108,15 @@ def run_store(ns: list[int]) -> None:
     data = tmp / "data"
     settings = store_settings(data, sqlite_synchronous="OFF")
     migrate(settings)
+    if STORE == "postgres":  # the fill need not survive a power cut (as SQLite's synchronous=OFF above)
+        from sqlalchemy import create_engine, text
+        from sqlalchemy.pool import NullPool
+
+        engine = create_engine(settings.url, poolclass=NullPool, isolation_level="AUTOCOMMIT")
+        with engine.connect() as c:
+            c.execute(text("DO $$ BEGIN EXECUTE format('ALTER DATABASE %I SET synchronous_commit = off', "
+                           "current_database()); END $$"))
+        engine.dispose()
     dbm = Database(settings)
     zipped = zip_folder(simulated("A", 1, 0.25, 3, 4))
     t0 = time.perf_counter()
@@ -119,7 +128,7 @@ def run_store(ns: list[int]) -> None:
         doc, sha = json.loads(row.document), row.session_sha256
         robot = db.get(m.CalibrationSession, bases[0]).robot_id
     print(f"[{STORE}] {ROBOTS} imported sessions and one run: {time.perf_counter() - t0:.1f} s", flush=True)
-    server = Server(data, env={"CHAINCAL_WORKERS": "0"}).start()
+    server = Server(data, env={"CHAINCAL_WORKERS": "0"}).start(timeout=300)  # a loaded machine starts slowly
     n_have = ROBOTS
     try:
         with server.client() as c:
