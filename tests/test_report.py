@@ -224,3 +224,19 @@ def test_page1_verdicts():
     assert verdict([ok, ok]) == ("pass", "PASS: all 2 checks pass")
     assert verdict([ok, {"id": "w", "status": "warn"}])[0] == "warn"
     assert verdict([])[0] == "none"
+
+
+def test_a_long_name_is_shortened_in_the_page_header(inputs):
+    from chaincal.report_writer import A4, MARGIN, header_title, text_width_pt
+
+    name = "AMR-7 weekly calibration on the north cell, second shift " * 4  # 228 characters
+    res = {**inputs["results"]["Scene B"][0], "name": name}
+    _, _, page1 = _render(calibration_report(res), "calibration-long-name")
+    header = next(line for line in page1.splitlines() if line.strip())
+    assert header.rstrip().endswith("page 1") and "…" in header, header
+    assert re.search(r"…\s{2,}page 1$", header.rstrip()), header  # a gap before the page number
+    room = (A4[0] - 2 * MARGIN) * 72.0
+    short = header_title(f"chaincal calibration report - {name}", "page 12")
+    assert short.endswith("…") and text_width_pt(short) + text_width_pt("page 12") + 12.0 <= room
+    assert len(short) > 60  # shortened to the room, not to a stub
+    assert header_title("chaincal calibration report - AMR-7", "page 1") == "chaincal calibration report - AMR-7"

@@ -30,6 +30,34 @@ def fmt_num(x: Any, nd: int = 3) -> str:
         return str(x)
 
 
+HEADER_PT = 7.0
+
+
+def text_width_pt(text: str, size_pt: float = HEADER_PT) -> float:
+    """Width [pt] of ``text`` set in the report's font at ``size_pt``."""
+    from matplotlib.font_manager import FontProperties  # deferred: matplotlib (~0.4 s) loads on the first figure
+    from matplotlib.textpath import TextToPath  # deferred: as above
+
+    w, _, _ = TextToPath().get_text_width_height_descent(text, FontProperties(size=size_pt), ismath=False)
+    return float(w)
+
+
+def header_title(title: str, page_label: str, size_pt: float = HEADER_PT) -> str:
+    """The running title shortened with an ellipsis so that it ends 12 pt before ``page_label``
+    on the header line (a long session name would otherwise run over the page number)."""
+    room = (A4[0] - 2 * MARGIN) * 72.0 - text_width_pt(page_label, size_pt) - 12.0
+    if text_width_pt(title, size_pt) <= room:
+        return title
+    lo, hi = 0, len(title)
+    while lo < hi:  # the longest prefix that fits with the ellipsis
+        mid = (lo + hi + 1) // 2
+        if text_width_pt(title[:mid].rstrip() + "…", size_pt) <= room:
+            lo = mid
+        else:
+            hi = mid - 1
+    return title[:lo].rstrip() + "…"
+
+
 class ReportWriter:
     """Flowing text, tables and figures on A4 pages of a matplotlib ``PdfPages`` document.
 
@@ -62,9 +90,10 @@ class ReportWriter:
         self.fig = Figure(figsize=A4)
         self.page_no += 1
         self.y = A4[1] - MARGIN
-        self.fig.text(MARGIN / A4[0], (A4[1] - 0.35) / A4[1], self.title, fontsize=7, color="0.35",
-                      parse_math=False)
-        self.fig.text(1 - MARGIN / A4[0], (A4[1] - 0.35) / A4[1], f"page {self.page_no}", fontsize=7,
+        page = f"page {self.page_no}"
+        self.fig.text(MARGIN / A4[0], (A4[1] - 0.35) / A4[1], header_title(self.title, page), fontsize=7,
+                      color="0.35", parse_math=False)
+        self.fig.text(1 - MARGIN / A4[0], (A4[1] - 0.35) / A4[1], page, fontsize=7,
                       color="0.35", ha="right")
 
     def _finish_page(self) -> None:
