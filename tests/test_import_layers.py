@@ -30,6 +30,15 @@ def _module_name(path: Path, root: Path) -> str:
     return ".".join(parts)
 
 
+def imported_module(node: ast.ImportFrom, name: str, is_pkg: bool) -> str:
+    """The absolute module a ``from ... import`` in module ``name`` imports from."""
+    if not node.level:
+        return node.module or ""
+    base = (name if is_pkg else name.rpartition(".")[0]).split(".")
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 def import_graph(root: Path, package: str = "chaincal") -> dict[str, set[str]]:
     """Edges module -> modules of ``package`` it imports (anywhere in its source)."""
     files = {_module_name(p, root): p for p in (root / package).rglob("*.py")}
@@ -42,12 +51,7 @@ def import_graph(root: Path, package: str = "chaincal") -> dict[str, set[str]]:
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base = (name if is_pkg else name.rpartition(".")[0]).split(".")
-                    base = base[: len(base) - (node.level - 1)]
-                    mod = ".".join(base + ([node.module] if node.module else []))
-                else:
-                    mod = node.module or ""
+                mod = imported_module(node, name, is_pkg)
                 targets = [f"{mod}.{a.name}" if f"{mod}.{a.name}" in files else mod
                            for a in node.names]
             # ``import a.b.c`` also runs a and a.b: the nearest known module is the edge
@@ -219,12 +223,7 @@ def private_names_crossing(root: Path, package: str = "chaincal") -> list[str]:
         modules: set[str] = set()  # local names bound to modules of the package
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base = (name if is_pkg else name.rpartition(".")[0]).split(".")
-                    base = base[: len(base) - (node.level - 1)]
-                    mod = ".".join(base + ([node.module] if node.module else []))
-                else:
-                    mod = node.module or ""
+                mod = imported_module(node, name, is_pkg)
                 if mod != package and not mod.startswith(package + "."):
                     continue
                 for a in node.names:

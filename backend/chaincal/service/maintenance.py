@@ -460,41 +460,43 @@ def _mb(n: int) -> str:
     return f"{n / 1024**2:.1f} MB"
 
 
-@_service_errors
-def cmd_delete_session(args) -> int:
+def _deletion(args, delete, describe) -> int:
+    """Run ``delete(dbm, actor, dry_run)`` on the store of ``args``, print ``describe(out, verb)``,
+    then compact the store when something was deleted (unless ``--no-vacuum`` or ``--dry-run``)."""
     from .audit import cli_actor  # deferred: the maintenance commands' --help loads no FastAPI (store, auth, audit)
-    from .deletion import delete_sessions, vacuum  # deferred: as above (deletion records to the audit)
+    from .deletion import vacuum  # deferred: as above (deletion records to the audit)
 
     dbm = _open(args)
     try:
-        out = delete_sessions(dbm, args.session_ids, reason=args.reason or "", actor=cli_actor(),
-                              dry_run=args.dry_run)
-        verb = "would delete" if args.dry_run else "deleted"
-        print(f"chaincal: {verb} session(s) {', '.join(map(str, out.sessions))} with {out.results} result(s) "
-              f"and {out.images} image(s) only they used ({_mb(out.image_bytes)})")
-        if not args.dry_run and not args.no_vacuum:
+        out = delete(dbm, cli_actor(), args.dry_run)
+        print("chaincal: " + describe(out, "would delete" if args.dry_run else "deleted"))
+        if (out.sessions or out.images) and not args.dry_run and not args.no_vacuum:
             print(f"chaincal: {vacuum(dbm)}")
     finally:
         dbm.dispose()
     return 0
+
+
+@_service_errors
+def cmd_delete_session(args) -> int:
+    from .deletion import delete_sessions  # deferred: the maintenance commands' --help loads no FastAPI
+
+    return _deletion(
+        args, lambda dbm, actor, dry: delete_sessions(dbm, args.session_ids, reason=args.reason or "",
+                                                      actor=actor, dry_run=dry),
+        lambda out, verb: (f"{verb} session(s) {', '.join(map(str, out.sessions))} with {out.results} "
+                           f"result(s) and {out.images} image(s) only they used ({_mb(out.image_bytes)})"))
 
 
 @_service_errors
 def cmd_prune_images(args) -> int:
-    from .audit import cli_actor  # deferred: the maintenance commands' --help loads no FastAPI (store, auth, audit)
-    from .deletion import prune_images, vacuum  # deferred: as above (deletion records to the audit)
+    from .deletion import prune_images  # deferred: the maintenance commands' --help loads no FastAPI
 
-    dbm = _open(args)
-    try:
-        out = prune_images(dbm, older_than_hours=args.older_than, actor=cli_actor(), dry_run=args.dry_run)
-        verb = "would delete" if args.dry_run else "deleted"
-        print(f"chaincal: {verb} {out.images} image(s) that nothing refers to, stored more than "
-              f"{args.older_than:g} h ago ({_mb(out.image_bytes)})")
-        if out.images and not args.dry_run and not args.no_vacuum:
-            print(f"chaincal: {vacuum(dbm)}")
-    finally:
-        dbm.dispose()
-    return 0
+    return _deletion(
+        args, lambda dbm, actor, dry: prune_images(dbm, older_than_hours=args.older_than, actor=actor,
+                                                   dry_run=dry),
+        lambda out, verb: (f"{verb} {out.images} image(s) that nothing refers to, stored more than "
+                           f"{args.older_than:g} h ago ({_mb(out.image_bytes)})"))
 
 
 def add_commands(subparsers) -> None:
