@@ -120,7 +120,7 @@ def test_opencv_bound_is_set_before_any_module_imports_cv2():
     """The backstop: whichever chaincal module imports cv2 first (the planner did, under serve),
     OpenCV refuses to decode past CHAINCAL_MAX_IMAGE_PIXELS."""
     code = ("import sys; sys.path.insert(0, 'tests'); import chaincal.planner, cv2, numpy as np; "
-            "from bombs import big_jpeg\n"
+            "from support.bombs import big_jpeg\n"
             "try:\n    cv2.imdecode(np.frombuffer(big_jpeg(20000, 20000), np.uint8), cv2.IMREAD_UNCHANGED)\n"
             "except cv2.error as e:\n    print('refused', 'CV_IO_MAX_IMAGE_PIXELS' in str(e))\n")
     out = subprocess.run([PY, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60,
