@@ -38,6 +38,7 @@ if [ "${CHAINCAL_TEST_POSTGRES:-1}" = 1 ]; then
     rc=1
   fi
 fi
-# Python last, every test on SQLite: its closing line ("N passed") is the summary CI reads.
-.venv/bin/python -m pytest -q -p no:cacheprovider $PARALLEL || rc=1
+# Python last, every test on SQLite: its closing line ("N passed") is the summary CI reads; the 25
+# slowest tests are listed above it (where the CI time goes).
+.venv/bin/python -m pytest -q -p no:cacheprovider $PARALLEL --durations=25 || rc=1
 exit $rc
