@@ -10,11 +10,9 @@ non-loopback address without an admin account.
 from __future__ import annotations
 
 import contextlib
-import io
 import struct
 import subprocess
 import time
-import zipfile
 import zlib
 
 import httpx
@@ -22,7 +20,7 @@ import psutil
 import pytest
 
 from support.service import (PY, ROOT, Server, free_port, simulated, store_env, store_settings,
-                                  wait_job, zip_folder)
+                                  wait_job, zip_folder, zip_members)
 from support.accounts import PASSWORDS, bearer, browser_login, make_accounts
 
 pytestmark = pytest.mark.timeout(180)
@@ -247,29 +245,21 @@ def test_decompression_bomb_png_is_refused_before_decoding(secured):
         assert d["limit"] == 100_000_000 and "CHAINCAL_MAX_IMAGE_PIXELS" in d["message"] and "20000x20000" in d["message"]
         assert took < 5 and _server_rss(secured) - rss0 < 150 * 1024**2  # 400 MP were never decoded
         # the same inside a bundle zip
-        r = c.post("/api/bundles", files={"file": ("b.zip", _zip({"session.json": b"{}", "chain/01.png": data}))})
+        r = c.post("/api/bundles", files={"file": ("b.zip", zip_members({"session.json": b"{}", "chain/01.png": data}))})
         assert r.status_code in (413, 422), r.text
-
-
-def _zip(members: dict[str, bytes], compress: bool = False) -> bytes:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED) as zf:
-        for k, v in members.items():
-            zf.writestr(k, v)
-    return buf.getvalue()
 
 
 def test_zip_with_dotdot_is_refused(secured):
     with bearer(secured, "operator") as c:
         for name in ("../evil.png", "chain/../../evil.png", "/etc/evil.png", "C:/evil.png"):
-            r = c.post("/api/bundles", files={"file": ("b.zip", _zip({"session.json": b"{}", name: b"x"}))})
+            r = c.post("/api/bundles", files={"file": ("b.zip", zip_members({"session.json": b"{}", name: b"x"}))})
             assert r.status_code == 422 and "escapes" in r.json()["detail"]["message"], (name, r.text)
 
 
 def test_zip_bomb_is_refused(tmp_path):
     srv = Server(tmp_path / "data", env={"CHAINCAL_MAX_INFLATED_BYTES": str(50 * 1024**2)}).start()
     try:
-        bomb = _zip({"session.json": b"{}", "big.png": b"\x00" * (60 * 1024**2)}, compress=True)
+        bomb = zip_members({"session.json": b"{}", "big.png": b"\x00" * (60 * 1024**2)}, compress=True)
         assert len(bomb) < 1024**2
         with srv.client() as c:
             r = c.post("/api/bundles", files={"file": ("bomb.zip", bomb)})
