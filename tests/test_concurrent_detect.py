@@ -20,16 +20,24 @@ def loaded(scene_a_small):
     return lb, lb.bundle.image_names(), dict(lb.bundle.plates)
 
 
+def assert_same_as_sequential(found: dict, lb, names, plates, every_field: bool = False) -> None:
+    """``found`` (image -> plate -> detection) equals a plain one-image-at-a-time detection."""
+    for n in names:
+        seq = detect_plates(decode_image(lb.images.raw(n), n), plates)
+        assert set(found[n]) == set(seq) and seq, n
+        for p in seq:
+            np.testing.assert_array_equal(found[n][p].ids, seq[p].ids)
+            np.testing.assert_array_equal(found[n][p].corners_px, seq[p].corners_px)
+            if every_field:
+                np.testing.assert_array_equal(found[n][p].object_mm, seq[p].object_mm)
+                assert found[n][p].marker_ids == seq[p].marker_ids
+
+
 def test_same_detections_as_sequential(loaded):
     lb, names, plates = loaded
     par = cd.detect_images(lb.images, plates, names, workers=2)
     assert list(par) == list(dict.fromkeys(names))
-    for n in names:
-        seq = detect_plates(decode_image(lb.images.raw(n), n), plates)
-        assert set(par[n]) == set(seq) and seq, n
-        for p in seq:
-            np.testing.assert_array_equal(par[n][p].ids, seq[p].ids)
-            np.testing.assert_array_equal(par[n][p].corners_px, seq[p].corners_px)
+    assert_same_as_sequential(par, lb, names, plates)
     assert lb.images._decoded == {}  # no decoded image kept
 
 
@@ -102,14 +110,8 @@ def test_early_detection_equals_the_detection_after_validation(scene_a_small):
     assert early.names == names
     found, sizes = early.take(plates, lb.images)
     assert set(found) == set(names) and set(sizes) == set(names)
+    assert_same_as_sequential(found, lb, names, plates, every_field=True)
     for n in names:
-        seq = detect_plates(decode_image(lb.images.raw(n), n), plates)
-        assert set(found[n]) == set(seq) and seq, n
-        for p in seq:
-            np.testing.assert_array_equal(found[n][p].ids, seq[p].ids)
-            np.testing.assert_array_equal(found[n][p].corners_px, seq[p].corners_px)
-            np.testing.assert_array_equal(found[n][p].object_mm, seq[p].object_mm)
-            assert found[n][p].marker_ids == seq[p].marker_ids
         h, w = decode_image(lb.images.raw(n), n).shape[:2]
         assert sizes[n] == (w, h)
         assert n in lb.images._bytes and n in lb.images._sha  # not read again
